@@ -1,0 +1,265 @@
+"""Airframe files: the one place plant numbers, uncertainty ranges, design weights and limits live.
+
+An airframe file is TOML (see ``fcsitl/data/joker3.toml``). :func:`load_airframe` parses and
+validates it and returns an :class:`Airframe`; every error names the offending key.
+"""
+
+from __future__ import annotations
+
+import math
+import tomllib
+from dataclasses import dataclass, field
+from importlib import resources
+from pathlib import Path
+
+import control as ct
+import numpy as np
+
+from .errors import AirframeError
+
+AXES = ("pitch", "roll")
+SHIPPED = {"joker3": "joker3.toml"}
+
+
+@dataclass(frozen=True)
+class Weight:
+    """A rational weight ``gain * num(s) / den(s)`` (coefficients highest power first)."""
+
+    gain: float
+    num: tuple[float, ...]
+    den: tuple[float, ...]
+
+    def tf(self) -> ct.TransferFunction:
+        return ct.tf(self.gain * np.asarray(self.num, float), np.asarray(self.den, float))
+
+    def ss(self) -> ct.StateSpace:
+        """Minimal state-space realization (static weights give a 0-state system)."""
+        if len(self.den) == 1 and len(self.num) == 1:
+            return ct.ss([], [], [], [[self.gain * self.num[0] / self.den[0]]])
+        return ct.ss(self.tf())
+
+    def as_dict(self) -> dict:
+        return {"gain": self.gain, "num": list(self.num), "den": list(self.den)}
+
+
+@dataclass(frozen=True)
+class Axis:
+    """One rate axis: second-order rate dynamics, uncertainty, weights and limits."""
+
+    name: str
+    rate: str
+    attitude: str
+    input: str
+    wn: float  # natural frequency [rad/s]
+    zeta: float  # damping ratio [-]
+    dc_gain: float  # [rad/s per unit input]
+    pm: float
+    pc: float
+    pk: float
+    wp: Weight
+    wu: Weight
+    w1: Weight
+    w2: Weight
+    di_wn: float  # DI desired-dynamics natural frequency [rad/s]
+    di_zeta: float
+    di_attitude_gain: float  # [1/s]
+    u_min: float
+    u_max: float
+    u_rate_limit: float  # [1/s]
+    servo_bandwidth: float  # [rad/s]
+    attitude_gain: float  # outer loop for the robust rate loops [1/s]
+    rate_cmd_limit: float  # [rad/s]
+
+    @property
+    def m(self) -> float:
+        """Nominal 'mass' 1/wn^2 of the mass-damper-spring form [s^2]."""
+        return 1.0 / self.wn**2
+
+    @property
+    def c(self) -> float:
+        """Nominal 'damping' 2 zeta / wn [s]."""
+        return 2.0 * self.zeta / self.wn
+
+    @property
+    def k(self) -> float:
+        """Nominal 'spring' 1/dc_gain [-]."""
+        return 1.0 / self.dc_gain
+
+
+@dataclass(frozen=True)
+class Airframe:
+    name: str
+    description: str
+    loop_rate_hz: float
+    axes: dict[str, Axis]
+    source: str = ""
+    raw: dict = field(default_factory=dict, repr=False, compare=False)
+
+    def axis(self, name: str) -> Axis:
+        try:
+            return self.axes[name]
+        except KeyError:
+            raise AirframeError(
+                f"airframe {self.name!r} has no axis {name!r}; axes: {', '.join(self.axes)}"
+            ) from None
+
+
+def _get(tbl: dict, key: str, where: str):
+    if not isinstance(tbl, dict) or key not in tbl:
+        raise AirframeError(f"missing key '{where}.{key}'")
+    return tbl[key]
+
+
+def _num(tbl: dict, key: str, where: str, *, positive=False, nonneg=False, default=None) -> float:
+    if default is not None and (not isinstance(tbl, dict) or key not in tbl):
+        return float(default)
+    v = _get(tbl, key, where)
+    if isinstance(v, bool) or not isinstance(v, (int, float)) or not math.isfinite(v):
+        raise AirframeError(f"'{where}.{key}' must be a finite number, got {v!r}")
+    if positive and v <= 0:
+        raise AirframeError(f"'{where}.{key}' must be > 0, got {v!r}")
+    if nonneg and v < 0:
+        raise AirframeError(f"'{where}.{key}' must be >= 0, got {v!r}")
+    return float(v)
+
+
+def _weight(tbl: dict, key: str, where: str, *, strictly_proper_ok=True) -> Weight:
+    w = _get(tbl, key, where)
+    name = f"{where}.{key}"
+    if not isinstance(w, dict):
+        raise AirframeError(f"'{name}' must be a table {{gain, num, den}}")
+    gain = _num(w, "gain", name)
+    polys = []
+    for part in ("num", "den"):
+        p = _get(w, part, name)
+        if (
+            not isinstance(p, list)
+            or not p
+            or not all(isinstance(x, (int, float)) and not isinstance(x, bool) and math.isfinite(x) for x in p)
+        ):
+            raise AirframeError(f"'{name}.{part}' must be a non-empty list of finite numbers")
+        p = list(np.trim_zeros(np.asarray(p, float), "f"))
+        if not p:
+            raise AirframeError(f"'{name}.{part}' is all zeros")
+        polys.append(tuple(float(x) for x in p))
+    num, den = polys
+    if len(num) > len(den):
+        raise AirframeError(
+            f"'{name}' is not proper: numerator degree {len(num) - 1} > denominator degree {len(den) - 1}"
+        )
+    if len(den) > 1 and np.any(np.real(np.roots(den)) >= 0) and key not in ("w1", "w2"):
+        raise AirframeError(f"'{name}' must be stable: denominator {list(den)} has a root in Re s >= 0")
+    if len(den) > 1 and np.any(np.real(np.roots(den)) > 0):
+        raise AirframeError(f"'{name}' has an unstable pole: denominator {list(den)}")
+    return Weight(gain, num, den)
+
+
+def parse_airframe(data: dict, source: str = "<dict>") -> Airframe:
+    """Validate a parsed airframe table and build an :class:`Airframe`.
+
+    Raises
+    ------
+    AirframeError
+        Naming the key that is missing, malformed or physically impossible.
+    """
+    af = _get(data, "airframe", "")
+    where = "airframe"
+    name = _get(af, "name", where)
+    if not isinstance(name, str) or not name:
+        raise AirframeError("'airframe.name' must be a non-empty string")
+    rate = _num(af, "loop_rate_hz", where, positive=True)
+    axes_tbl = _get(data, "axes", "")
+    if not isinstance(axes_tbl, dict):
+        raise AirframeError("'axes' must be a table with [axes.pitch] and [axes.roll]")
+    axes = {}
+    for ax in AXES:
+        if ax not in axes_tbl:
+            raise AirframeError(f"missing axis 'axes.{ax}'")
+        t = axes_tbl[ax]
+        w = f"axes.{ax}"
+        unc = _get(t, "uncertainty", w)
+        wts = _get(t, "weights", w)
+        ls = _get(t, "lsdp", w)
+        di = _get(t, "di", w)
+        act = _get(t, "actuator", w)
+        ol = t.get("outer_loop", {})
+        zeta = _num(t, "damping", w)
+        if zeta <= 0:
+            raise AirframeError(f"'{w}.damping' must be > 0 (a physical, stable rate mode), got {zeta}")
+        pcts = {}
+        for p in ("pm", "pc", "pk"):
+            v = _num(unc, p, f"{w}.uncertainty", nonneg=True)
+            if v >= 1:
+                raise AirframeError(
+                    f"'{w}.uncertainty.{p}' = {v} must be < 1: the parameter would reach zero or change sign"
+                )
+            pcts[p] = v
+        u_min = _num(act, "min", f"{w}.actuator")
+        u_max = _num(act, "max", f"{w}.actuator")
+        if not u_min < u_max:
+            raise AirframeError(f"'{w}.actuator.min' ({u_min}) must be below '{w}.actuator.max' ({u_max})")
+        axes[ax] = Axis(
+            name=ax,
+            rate=str(t.get("rate", "q" if ax == "pitch" else "p")),
+            attitude=str(t.get("attitude", "theta" if ax == "pitch" else "phi")),
+            input=str(t.get("input", "delta")),
+            wn=_num(t, "natural_frequency_rad_s", w, positive=True),
+            zeta=zeta,
+            dc_gain=_num(t, "dc_gain", w, positive=True),
+            **pcts,
+            wp=_weight(wts, "wp", f"{w}.weights"),
+            wu=_weight(wts, "wu", f"{w}.weights"),
+            w1=_weight(ls, "w1", f"{w}.lsdp"),
+            w2=_weight(ls, "w2", f"{w}.lsdp"),
+            di_wn=_num(di, "natural_frequency_rad_s", f"{w}.di", positive=True),
+            di_zeta=_num(di, "damping", f"{w}.di", positive=True),
+            di_attitude_gain=_num(di, "attitude_gain_1_s", f"{w}.di", positive=True),
+            u_min=u_min,
+            u_max=u_max,
+            u_rate_limit=_num(act, "rate_limit_per_s", f"{w}.actuator", positive=True),
+            servo_bandwidth=_num(act, "servo_bandwidth_rad_s", f"{w}.actuator", positive=True),
+            attitude_gain=_num(ol, "attitude_gain_1_s", f"{w}.outer_loop", positive=True, default=4.0),
+            rate_cmd_limit=_num(ol, "rate_limit_rad_s", f"{w}.outer_loop", positive=True, default=1.0),
+        )
+    return Airframe(
+        name=name,
+        description=str(af.get("description", "")),
+        loop_rate_hz=rate,
+        axes=axes,
+        source=source,
+        raw=data,
+    )
+
+
+def load_airframe(path_or_name: str | Path | None = None) -> Airframe:
+    """Load an airframe by shipped name (``"joker3"``, the default) or by TOML file path."""
+    if path_or_name is None:
+        path_or_name = "joker3"
+    key = str(path_or_name)
+    if key in SHIPPED:
+        text = resources.files("fcsitl.data").joinpath(SHIPPED[key]).read_text()
+        source = f"shipped:{key}"
+    else:
+        p = Path(key)
+        if not p.exists():
+            raise AirframeError(
+                f"airframe {key!r} is neither a shipped airframe ({', '.join(SHIPPED)}) nor an existing file"
+            )
+        try:
+            text = p.read_text()
+        except OSError as e:
+            raise AirframeError(f"cannot read airframe file {key}: {e}") from None
+        source = str(p)
+    try:
+        data = tomllib.loads(text)
+    except tomllib.TOMLDecodeError as e:
+        raise AirframeError(f"airframe file {key} is not valid TOML: {e}") from None
+    return parse_airframe(data, source)
+
+
+def airframe_text(path_or_name: str | Path | None = None) -> str:
+    """The raw TOML text of an airframe (for provenance hashing)."""
+    key = str(path_or_name or "joker3")
+    if key in SHIPPED:
+        return resources.files("fcsitl.data").joinpath(SHIPPED[key]).read_text()
+    return Path(key).read_text()

@@ -1,0 +1,1 @@
+"""Pure control math of the firmware: no sockets, no files, no globals."""

@@ -1,0 +1,1 @@
+"""The firmware's links: the MAVLink contract (:mod:`.contract`) and the transports."""

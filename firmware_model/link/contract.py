@@ -1,0 +1,91 @@
+"""The MAVLink link contract between the plant simulator, the firmware and ground stations.
+
+This module is the one source of truth for ports, ids, message choice, field meaning and
+scaling on the links (documented in docs/mavlink.md). The plant simulator (in ``fcsitl``)
+imports it; the firmware uses it. PX4 simulator-API style:
+
+* simulator -> firmware: ``HIL_SENSOR`` (body rates in ``xgyro``/``ygyro``/``zgyro`` [rad/s],
+  ``time_usec`` is simulation time) then ``HIL_STATE_QUATERNION`` (attitude quaternion
+  [w, x, y, z], body rates [rad/s]) for the same ``time_usec``.
+* firmware -> simulator: exactly one ``HIL_ACTUATOR_CONTROLS`` per ``HIL_SENSOR`` in lockstep:
+  ``controls[0]`` roll cyclic, ``controls[1]`` pitch cyclic, normalized -1..1; ``mode`` has
+  :data:`MODE_ARMED` (128) when armed; ``flags`` bit 0 (:data:`FLAG_LOCKSTEP`) in lockstep;
+  ``time_usec`` echoes the sensor time it answers.
+"""
+
+from __future__ import annotations
+
+import math
+import os
+
+os.environ.setdefault("MAVLINK20", "1")
+
+from pymavlink import mavutil  # noqa: E402
+from pymavlink.dialects.v20 import common as mavlink  # noqa: E402
+
+# --- addresses (loopback only) -------------------------------------------------------------
+HOST = "127.0.0.1"
+HIL_PORT = 4560  #: simulator link; the firmware listens here
+GCS_PORT = 14550  #: ground-station link; the firmware sends telemetry to peers here
+
+# --- identities ----------------------------------------------------------------------------
+FIRMWARE_SYSID = 1
+FIRMWARE_COMPID = mavlink.MAV_COMP_ID_AUTOPILOT1
+SIM_SYSID = 1  # PX4's simulator speaks for the vehicle it simulates
+SIM_COMPID = 51  # arbitrary component id distinct from the autopilot's
+GCS_SYSID = 255
+GCS_COMPID = mavlink.MAV_COMP_ID_MISSIONPLANNER
+
+MAV_TYPE = mavlink.MAV_TYPE_HELICOPTER
+MAV_AUTOPILOT = mavlink.MAV_AUTOPILOT_GENERIC
+
+# --- HIL_ACTUATOR_CONTROLS -----------------------------------------------------------------
+CONTROL_INDEX = {"roll": 0, "pitch": 1}  #: controls[] index per axis
+MODE_ARMED = mavlink.MAV_MODE_FLAG_SAFETY_ARMED  # 128
+MODE_HIL = mavlink.MAV_MODE_FLAG_HIL_ENABLED  # 32
+FLAG_LOCKSTEP = 1  #: flags bit 0: the firmware runs in lockstep
+
+# --- HIL_SENSOR ----------------------------------------------------------------------------
+#: fields_updated bits for the gyro (xgyro, ygyro, zgyro)
+HIL_SENSOR_GYRO_BITS = (1 << 3) | (1 << 4) | (1 << 5)
+#: axis -> body-rate field of HIL_SENSOR
+GYRO_FIELD = {"roll": "xgyro", "pitch": "ygyro"}
+
+#: plausibility limits for sensor inputs: anything outside is rejected and counted
+MAX_RATE_RAD_S = 35.0  # ~2000 deg/s, a typical MEMS gyro full scale
+MAX_ATTITUDE_RAD = math.pi
+
+
+def connection(address: str, *, source_system: int, source_component: int, **kw):
+    """Open a pymavlink connection (``udpin:HOST:PORT`` / ``udpout:HOST:PORT``) with robust parsing."""
+    return mavutil.mavlink_connection(
+        address,
+        source_system=source_system,
+        source_component=source_component,
+        dialect="common",
+        robust_parsing=True,
+        **kw,
+    )
+
+
+def quaternion_from_euler(roll: float, pitch: float, yaw: float = 0.0) -> list[float]:
+    """[w, x, y, z] for ZYX Euler angles [rad]."""
+    cr, sr = math.cos(roll / 2), math.sin(roll / 2)
+    cp, sp = math.cos(pitch / 2), math.sin(pitch / 2)
+    cy, sy = math.cos(yaw / 2), math.sin(yaw / 2)
+    return [
+        cr * cp * cy + sr * sp * sy,
+        sr * cp * cy - cr * sp * sy,
+        cr * sp * cy + sr * cp * sy,
+        cr * cp * sy - sr * sp * cy,
+    ]
+
+
+def euler_from_quaternion(q) -> tuple[float, float, float]:
+    """(roll, pitch, yaw) [rad] from [w, x, y, z]."""
+    w, x, y, z = q
+    roll = math.atan2(2 * (w * x + y * z), 1 - 2 * (x * x + y * y))
+    s = max(-1.0, min(1.0, 2 * (w * y - z * x)))
+    pitch = math.asin(s)
+    yaw = math.atan2(2 * (w * z + x * y), 1 - 2 * (y * y + z * z))
+    return roll, pitch, yaw

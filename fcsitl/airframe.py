@@ -82,8 +82,8 @@ class Axis:
 
     @property
     def k(self) -> float:
-        """Nominal 'spring' 1/dc_gain [-]."""
-        return 1.0 / self.dc_gain
+        """Nominal 'spring' (1 in the thesis's normalization; the DC gain scales the input) [-]."""
+        return 1.0
 
 
 @dataclass(frozen=True)

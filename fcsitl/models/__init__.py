@@ -1,0 +1,1 @@
+"""Plant models: the uncertain rate dynamics as an LFT and the generalized plants of the thesis."""

@@ -90,4 +90,4 @@ def close_loop(P: ct.StateSpace, K: ct.StateSpace) -> ct.StateSpace:
     """
     nu = P.ninputs - 1
     ny = P.noutputs - 1
-    return ct.lft(P, ct.ss(K), nu=1, ny=1)[list(range(ny)), list(range(nu))]
+    return P.lft(ct.ss(K), nu=1, ny=1)[list(range(ny)), list(range(nu))]

@@ -1,0 +1,1 @@
+"""Closed-loop analysis: time-domain metrics, frequency responses, µ bounds and margins."""

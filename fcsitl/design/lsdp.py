@@ -74,8 +74,8 @@ def ncfsyn(G: ct.StateSpace, W1=None, W2=None, factor: float = 1.1) -> LsdpResul
     """
     if not factor > 1.0:
         raise DesignError(f"factor must be > 1 (suboptimal synthesis), got {factor}; MATLAB's default is 1.1")
-    W1 = ct.ss(1) if W1 is None else ct.ss(W1)
-    W2 = ct.ss(1) if W2 is None else ct.ss(W2)
+    W1 = ct.ss([], [], [], [[1.0]]) if W1 is None else ct.ss(W1)
+    W2 = ct.ss([], [], [], [[1.0]]) if W2 is None else ct.ss(W2)
     Gs = ct.minreal(ct.ss(W2 * ct.ss(G) * W1), verbose=False)
     A, B, C, D = (np.asarray(M, float) for M in (Gs.A, Gs.B, Gs.C, Gs.D))
     n = A.shape[0]

@@ -1,0 +1,192 @@
+"""From an airframe to a coefficient document: synthesis, discretization, checks.
+
+:func:`design` is the one entry the CLI, the SITL defaults and the export tests call. It is
+pure (returns documents); writing files is the caller's business, except in the
+``*_coefficient_files`` helpers, which exist for the CLI and the SITL and write JSON files.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Callable
+from dataclasses import dataclass, field
+from pathlib import Path
+
+import control as ct
+import numpy as np
+
+import firmware_model.coeffs as schema
+
+from ..airframe import Airframe, airframe_text, load_airframe
+from ..errors import DesignError
+from ..models.generalized import generalized_plant, performance_plant
+from ..models.uncertain import nominal_plant
+from .coefffile import RATE_INPUTS, build_document
+from .di import DI_INPUTS, di_controller
+from .discretize import discretize
+from .hinf import mixsyn
+from .lsdp import ncfsyn
+
+METHODS = ("hinf", "lsdp", "di", "mu")
+
+
+@dataclass
+class DesignOutcome:
+    method: str
+    axis: str
+    K: ct.StateSpace  #: continuous controller (error feedback; DI: 3 inputs)
+    doc: dict  #: finalized coefficient document
+    figures: dict = field(default_factory=dict)
+    details: dict = field(default_factory=dict)
+
+
+def _unit_inputs(names):
+    return tuple({"name": n, "unit": schema.KNOWN_INPUTS[n]} for n in names)
+
+
+def design(
+    method: str,
+    axis: str,
+    *,
+    airframe: Airframe | str | None = None,
+    rate_hz: float | None = None,
+    gamma: float | None = None,
+    factor: float = 1.1,
+    prewarp_rad_s: float | None = None,
+    fast: str = "refuse",
+    order: int | None = None,
+    mu_options: dict | None = None,
+    progress: Callable[[str], None] | None = None,
+) -> DesignOutcome:
+    """Design one axis's controller with ``method`` and return its coefficient document.
+
+    Parameters
+    ----------
+    method : {"hinf", "lsdp", "di", "mu"}
+    axis : {"pitch", "roll"}
+    airframe : Airframe or path or shipped name, optional
+        Default the shipped ``joker3``.
+    rate_hz : float, optional
+        Runtime rate [Hz]; default the airframe's ``loop_rate_hz``.
+    gamma : float, optional
+        H∞: synthesize at exactly this γ instead of the γ iteration.
+    factor : float
+        LSDP: γ = factor · γmin (MATLAB ncfsyn's default 1.1).
+    order : int, optional
+        Reduce the controller to this order by balanced truncation before discretizing.
+    """
+    if method not in METHODS:
+        raise DesignError(f"unknown method {method!r}; choose one of {', '.join(METHODS)}")
+    af = airframe if isinstance(airframe, Airframe) else load_airframe(airframe)
+    ax = af.axis(axis)
+    rate = float(rate_hz or af.loop_rate_hz)
+    say = progress or (lambda s: None)
+    figures: dict = {}
+    details: dict = {}
+    inputs = RATE_INPUTS
+    design_inputs = {"method": method, "axis": axis, "rate_hz": rate}
+    if method == "hinf":
+        P = performance_plant(generalized_plant(ax))
+        say(f"{axis}: H∞ mixed sensitivity, γ iteration")
+        res = mixsyn(
+            P, gamma=gamma, progress=lambda t: say(f"  γ = {t.gamma:.5f}  {'pass' if t.passed else 'fail'}  {t.reason}")
+        )
+        K = res.K
+        figures.update(gamma=res.gamma, gamma_opt=res.gamma_opt, hinf_norm=res.achieved)
+        details["gamma_iterations"] = [t.as_dict() for t in res.iterations]
+        design_inputs.update(gamma=gamma, gamma_low=1.0, gamma_high=10.0, tol=1e-3, wp=ax.wp.as_dict(), wu=ax.wu.as_dict())
+    elif method == "lsdp":
+        say(f"{axis}: loop shaping (Glover–McFarlane), factor {factor}")
+        res = ncfsyn(nominal_plant(ax), ax.w1.tf(), ax.w2.tf(), factor=factor)
+        K = res.K
+        figures.update(emax=res.emax, gamma_min=res.gamma_min, gamma=res.gamma, factor=factor)
+        design_inputs.update(factor=factor, w1=ax.w1.as_dict(), w2=ax.w2.as_dict())
+    elif method == "di":
+        say(f"{axis}: dynamic inversion")
+        K = di_controller(ax)
+        inputs = _unit_inputs(DI_INPUTS)
+        design_inputs.update(di_wn=ax.di_wn, di_zeta=ax.di_zeta, attitude_gain=ax.di_attitude_gain)
+    else:  # mu
+        try:
+            from .musyn import dk_iteration
+        except ImportError:
+            raise DesignError("µ-synthesis (D-K iteration) is not available in this build") from None
+        P = generalized_plant(ax)
+        opts = dict(mu_options or {})
+        say(f"{axis}: µ-synthesis by D-K iteration {opts or ''}")
+        K, info = dk_iteration(P, progress=say, **opts)
+        figures.update({k: v for k, v in info.items() if isinstance(v, (int, float, str))})
+        details["iterations"] = info.get("iterations", [])
+        design_inputs.update(mu_options=opts)
+    K = ct.ss(K)
+    if order is not None:
+        from .reduce import reduce_controller
+
+        K = reduce_controller(K, order)
+        design_inputs["order"] = order
+    figures["order"] = int(K.nstates)
+    disc = discretize(K, rate, prewarp_rad_s=prewarp_rad_s, fast=fast)
+    doc = build_document(
+        airframe=af,
+        axis=ax,
+        method=method,
+        disc=disc,
+        inputs=inputs,
+        design=_jsonable(figures),
+        design_inputs=_jsonable(design_inputs),
+        airframe_text=_safe_text(af),
+    )
+    return DesignOutcome(method=method, axis=axis, K=K, doc=doc, figures=figures, details=details)
+
+
+def _safe_text(af: Airframe) -> str | None:
+    src = af.source
+    try:
+        return airframe_text(src.removeprefix("shipped:")) if src else None
+    except OSError:
+        return None
+
+
+def _jsonable(x):
+    if isinstance(x, dict):
+        return {k: _jsonable(v) for k, v in x.items()}
+    if isinstance(x, (list, tuple)):
+        return [_jsonable(v) for v in x]
+    if isinstance(x, (np.floating, np.integer)):
+        return x.item()
+    if isinstance(x, float) and not np.isfinite(x):
+        return None
+    return x
+
+
+def default_coefficient_files(out_dir, airframe=None, rate_hz=None, method: str = "hinf") -> dict[str, Path]:
+    """Design (or reuse, when already there and valid) the default controllers of both axes.
+
+    Writes ``<out_dir>/<method>_<axis>.json`` and returns ``{axis: path}``. A file is reused
+    only when it loads cleanly and was made for the same airframe, method and rate.
+    """
+    out = Path(out_dir)
+    out.mkdir(parents=True, exist_ok=True)
+    af = airframe if isinstance(airframe, Airframe) else load_airframe(airframe)
+    rate = float(rate_hz or af.loop_rate_hz)
+    files = {}
+    for axis in ("pitch", "roll"):
+        path = out / f"{method}_{axis}.json"
+        if path.exists():
+            try:
+                c = schema.load(path)
+                if c.doc["airframe"] == af.name and c.method == method and c.sample_rate_hz == rate and c.axis == axis:
+                    files[axis] = path
+                    continue
+            except schema.CoefficientFileError:
+                pass
+        schema.dump(design(method, axis, airframe=af, rate_hz=rate).doc, path)
+        files[axis] = path
+    return files
+
+
+def shipped_coefficient_files(out_dir, airframe=None, rate_hz=None, methods=("hinf", "lsdp", "di")) -> list[Path]:
+    """Every shipped controller (each method × axis) written under ``out_dir``."""
+    paths = []
+    for m in methods:
+        paths.extend(default_coefficient_files(out_dir, airframe, rate_hz, method=m).values())
+    return paths

@@ -56,6 +56,92 @@ MAX_RATE_RAD_S = 35.0  # ~2000 deg/s, a typical MEMS gyro full scale
 MAX_ATTITUDE_RAD = math.pi
 
 
+#: quaternion norm accepted from HIL_STATE_QUATERNION: | |q| - 1 | <= this, else rejected
+QUAT_NORM_TOL = 0.1
+
+# --- HIL timing ------------------------------------------------------------------------------
+#: link-loss timeout (default of parameter HIL_TIMEOUT_S): no accepted HIL_SENSOR for this long
+#: -> failsafe [s] (firmware clock in real time, wall clock in lockstep)
+HIL_LINK_TIMEOUT_S = 0.5
+#: lockstep: how long [s, wall clock] to wait for the HIL_STATE_QUATERNION matching a HIL_SENSOR
+#: before answering with the last attitude
+LOCKSTEP_ATTITUDE_WAIT_S = 0.02
+#: value every actuator output takes when disarmed or in failsafe [normalized]
+SAFE_OUTPUT = 0.0
+
+# --- GCS link ------------------------------------------------------------------------------
+HEARTBEAT_PERIOD_S = 1.0
+MAX_GCS_PEERS = 8  #: learned ground-station peers kept (oldest dropped beyond this)
+
+#: SERVO_OUTPUT_RAW scaling: servo_us = PWM_CENTER_US + PWM_HALF_RANGE_US * u (u normalized)
+PWM_CENTER_US = 1500
+PWM_HALF_RANGE_US = 500
+#: SERVO_OUTPUT_RAW channel (servoN_raw) per axis: controls[i] -> servo{i+1}_raw
+SERVO_CHANNEL = {axis: i + 1 for axis, i in CONTROL_INDEX.items()}
+
+#: streamed GCS messages: message id -> (rate parameter name, default rate [Hz])
+STREAMS = {
+    mavlink.MAVLINK_MSG_ID_ATTITUDE: ("SR_ATTITUDE", 10.0),
+    mavlink.MAVLINK_MSG_ID_ATTITUDE_TARGET: ("SR_ATT_TARGET", 10.0),
+    mavlink.MAVLINK_MSG_ID_SERVO_OUTPUT_RAW: ("SR_SERVO_OUT", 10.0),
+    mavlink.MAVLINK_MSG_ID_SYS_STATUS: ("SR_SYS_STATUS", 1.0),
+    mavlink.MAVLINK_MSG_ID_NAMED_VALUE_FLOAT: ("SR_LOOP_STATS", 1.0),
+}
+MAX_STREAM_HZ = 100.0
+
+#: NAMED_VALUE_FLOAT loop statistics (name <= 10 chars -> meaning); see docs/mavlink.md
+LOOP_STAT_NAMES = (
+    "cycles",  # control cycles run
+    "overruns",  # deadline overruns (real time) / skipped cycles (lockstep)
+    "jit_p50us",  # period jitter p50 [us]
+    "jit_p99us",  # period jitter p99 [us]
+    "jit_maxus",  # period jitter max [us]
+    "step_p99us",  # control chain cost p99 [us]
+    "rej_sens",  # rejected sensor messages
+    "comm_err",  # dropped input (bad data + unknown id + foreign target)
+    "bad_data",  # garbage / bad CRC / truncated
+    "unknown_id",  # unknown message ids
+    "foreign",  # messages addressed to another system
+    "failsafes",  # link-loss failsafes entered
+)
+
+# --- SET_ATTITUDE_TARGET type_mask bits (ATTITUDE_TARGET_TYPEMASK) --------------------------
+IGNORE_ROLL_RATE = 1
+IGNORE_PITCH_RATE = 2
+IGNORE_YAW_RATE = 4
+IGNORE_THRUST = 64
+IGNORE_ATTITUDE = 128
+
+# --- COMMAND_LONG ----------------------------------------------------------------------------
+ARM_FORCE_MAGIC = 21196  #: COMPONENT_ARM_DISARM param2 that forces arming/disarming
+
+
+def parse_address(text: str, default_port: int | None = None) -> tuple[str, int]:
+    """``"HOST:PORT"``, ``"PORT"`` or ``"udpin:HOST:PORT"`` -> ``(host, port)``.
+
+    Raises
+    ------
+    ValueError
+        With a message saying what form is expected.
+    """
+    s = text.strip()
+    for prefix in ("udpin:", "udpout:", "udp:"):
+        if s.startswith(prefix):
+            s = s[len(prefix):]
+    host, sep, port = s.rpartition(":")
+    if not sep:
+        host, port = HOST, s
+    try:
+        p = int(port)
+    except ValueError:
+        if default_port is None:
+            raise ValueError(f"address {text!r} must look like HOST:PORT, e.g. {HOST}:{HIL_PORT}") from None
+        host, p = s, default_port
+    if not 0 <= p <= 65535:
+        raise ValueError(f"port in {text!r} must be 0..65535")
+    return (host or HOST), p
+
+
 def connection(address: str, *, source_system: int, source_component: int, **kw):
     """Open a pymavlink connection (``udpin:HOST:PORT`` / ``udpout:HOST:PORT``) with robust parsing."""
     return mavutil.mavlink_connection(

@@ -1,0 +1,142 @@
+"""``python -m firmware_model``: run the autopilot runtime (see docs/firmware.md)."""
+
+from __future__ import annotations
+
+import argparse
+import signal
+import sys
+
+from .control.chain import MODE_ATTITUDE, MODE_RATE
+from .control.setpoint import SCENARIOS
+from .link import contract
+
+EXIT_OK = 0
+EXIT_INTERNAL = 1
+EXIT_USAGE = 2
+
+
+def _addr(default_port: int):
+    def parse(text: str):
+        try:
+            return contract.parse_address(text)
+        except ValueError as e:
+            raise argparse.ArgumentTypeError(str(e)) from None
+
+    parse.__name__ = "HOST:PORT"
+    return parse
+
+
+def build_parser() -> argparse.ArgumentParser:
+    p = argparse.ArgumentParser(
+        prog="python -m firmware_model",
+        description="Fixed-rate autopilot runtime: loads coefficient files, speaks MAVLink (docs/firmware.md).",
+    )
+    p.add_argument("--coeffs", action="append", required=True, metavar="FILE[,FILE]",
+                   help="coefficient file(s); comma-separated or repeated; each names its axis")
+    m = p.add_mutually_exclusive_group()
+    m.add_argument("--lockstep", dest="lockstep", action="store_true", default=True,
+                   help="plant owns time: one HIL_ACTUATOR_CONTROLS per HIL_SENSOR (default)")
+    m.add_argument("--realtime", dest="lockstep", action="store_false",
+                   help="firmware owns time: monotonic deadline scheduler")
+    p.add_argument("--rate", type=float, default=None, metavar="HZ",
+                   help="loop rate [Hz] (default: the files' sample_rate_hz; must match them)")
+    p.add_argument("--hil", type=_addr(contract.HIL_PORT), default=(contract.HOST, contract.HIL_PORT),
+                   metavar="HOST:PORT", help=f"plant link bind address (default {contract.HOST}:{contract.HIL_PORT})")
+    p.add_argument("--gcs", type=_addr(contract.GCS_PORT), default=(contract.HOST, contract.GCS_PORT),
+                   metavar="HOST:PORT", help=f"GCS link bind address (default {contract.HOST}:{contract.GCS_PORT})")
+    p.add_argument("--gcs-peer", type=_addr(contract.GCS_PORT), action="append", default=[],
+                   metavar="HOST:PORT", help="push telemetry to this address too (repeatable)")
+    p.add_argument("--params", default=None, metavar="FILE", help="parameter file (JSON) to load and store")
+    p.add_argument("--mode", choices=("rate", "attitude"), default="attitude", help="initial FLT_MODE")
+    p.add_argument("--scenario", choices=SCENARIOS, default="hold", help="built-in setpoint")
+    p.add_argument("--arm", action="store_true", help="arm as soon as the plant link is healthy")
+    p.add_argument("--no-anti-windup", action="store_true", help="ignore the files' anti_windup.L (for tests)")
+    p.add_argument("--stats-file", default=None, metavar="PATH", help="write final statistics (JSON) on exit")
+    p.add_argument("--log", default="-", metavar="PATH|-", help="event log file (default stdout)")
+    p.add_argument("--duration", type=float, default=None, metavar="SECONDS",
+                   help="stop cleanly after this many wall-clock seconds")
+    return p
+
+
+def main(argv=None) -> int:
+    args = build_parser().parse_args(argv)
+    from .runtime import Config, Firmware, FirmwareError
+
+    files = [f for item in args.coeffs for f in item.split(",") if f.strip()]
+    if args.log == "-":
+        out = sys.stdout
+    else:
+        try:
+            out = open(args.log, "a", buffering=1)
+        except OSError as e:
+            print(f"firmware_model: error: cannot open log file {args.log}: {e.strerror}", file=sys.stderr)
+            return EXIT_USAGE
+
+    def log(line: str) -> None:
+        try:
+            out.write(line + "\n")
+            out.flush()
+        except (OSError, ValueError):
+            pass
+
+    cfg = Config(
+        coeff_files=[f.strip() for f in files],
+        lockstep=args.lockstep,
+        rate_hz=args.rate,
+        hil=args.hil,
+        gcs=args.gcs,
+        gcs_peers=list(args.gcs_peer),
+        params_file=args.params,
+        mode=MODE_RATE if args.mode == "rate" else MODE_ATTITUDE,
+        scenario=args.scenario,
+        auto_arm=args.arm,
+        stats_file=args.stats_file,
+        duration_s=args.duration,
+        anti_windup=not args.no_anti_windup,
+    )
+    fw = None
+    try:
+        fw = Firmware(cfg, log=log)
+        fw.open()
+    except FirmwareError as e:
+        print(f"firmware_model: error: {e}", file=sys.stderr)
+        if fw is not None:
+            fw.close()
+        return EXIT_USAGE
+
+    def on_signal(signum, frame):  # noqa: ARG001
+        fw.request_stop("signal")
+
+    signal.signal(signal.SIGINT, on_signal)
+    signal.signal(signal.SIGTERM, on_signal)
+    h, g = fw.hil_address, fw.gcs_address
+    print(f"READY hil={h[0]}:{h[1]} gcs={g[0]}:{g[1]} mode={'lockstep' if cfg.lockstep else 'realtime'} "
+          f"rate_hz={fw.rate_hz:g}", flush=True)
+    code = EXIT_OK
+    try:
+        fw.run()
+    except Exception as e:  # noqa: BLE001 - report, still write stats and close
+        fw.stop_reason = "error"
+        print(f"firmware_model: internal error: {type(e).__name__}: {e}", file=sys.stderr)
+        code = EXIT_INTERNAL
+        import traceback
+
+        traceback.print_exc()
+    finally:
+        fw.log("stop", reason=fw.stop_reason, cycles=fw.cycles, overruns=fw.overruns,
+               failsafes=fw.link.failsafes, comm_errors=fw.hil_dec.errors + fw.gcs_dec.errors)
+        if cfg.stats_file:
+            try:
+                fw.write_stats(cfg.stats_file)
+            except OSError as e:
+                print(f"firmware_model: error: cannot write stats file {cfg.stats_file}: {e.strerror}",
+                      file=sys.stderr)
+                code = code or EXIT_INTERNAL
+        fw.close()
+        if out is not sys.stdout:
+            out.close()
+    return code
+
+
+if __name__ == "__main__":
+    sys.exit(main())

@@ -1,0 +1,84 @@
+"""Datagram-level MAVLink decoding with error accounting, and message packing.
+
+Every UDP datagram is parsed on its own (the parser is reset before each one), so a truncated
+or corrupt datagram can never swallow the start of the next one. Dropped input is counted by
+kind: ``bad_data`` (garbage, bad CRC, truncated, undecodable), ``unknown_id`` (message id not in
+the dialect) and ``foreign_target`` (``target_system`` is neither 0 nor ours).
+"""
+
+from __future__ import annotations
+
+from . import contract
+
+mavlink = contract.mavlink
+
+
+class Decoder:
+    """Decode datagrams into messages for this firmware, counting what is dropped.
+
+    Parameters
+    ----------
+    own_sysid : int
+        Messages with a ``target_system`` field other than 0 and this are dropped.
+    """
+
+    def __init__(self, own_sysid: int = contract.FIRMWARE_SYSID):
+        self.own = own_sysid
+        self.mav = mavlink.MAVLink(None)
+        self.mav.robust_parsing = True
+        self.datagrams = 0
+        self.messages = 0
+        self.bad_data = 0
+        self.unknown_id = 0
+        self.foreign_target = 0
+
+    @property
+    def errors(self) -> int:
+        return self.bad_data + self.unknown_id + self.foreign_target
+
+    def _reset(self) -> None:
+        mav = self.mav
+        mav.buf = bytearray()
+        mav.buf_index = 0
+        mav.expected_length = mavlink.HEADER_LEN_V1 + 2
+        mav.have_prefix_error = False
+
+    def decode(self, data: bytes) -> list:
+        """Messages of one datagram that are well formed, known and addressed to us."""
+        self.datagrams += 1
+        self._reset()
+        try:
+            msgs = self.mav.parse_buffer(data) or []
+        except Exception:  # noqa: BLE001 - any parser failure is bad input, never a crash
+            self.bad_data += 1
+            self._reset()
+            return []
+        if self.mav.buf_len() > 0:  # a truncated packet at the end of the datagram
+            self.bad_data += 1
+        self._reset()
+        out = []
+        for m in msgs:
+            if isinstance(m, mavlink.MAVLink_bad_data):
+                self.bad_data += 1
+            elif isinstance(m, mavlink.MAVLink_unknown):
+                self.unknown_id += 1
+            else:
+                tgt = getattr(m, "target_system", 0)
+                if tgt not in (0, self.own):
+                    self.foreign_target += 1
+                else:
+                    self.messages += 1
+                    out.append(m)
+        return out
+
+
+class Encoder:
+    """Pack messages from one MAVLink identity (sequence numbers kept per encoder)."""
+
+    def __init__(self, sysid: int = contract.FIRMWARE_SYSID, compid: int = contract.FIRMWARE_COMPID):
+        self.mav = mavlink.MAVLink(None, sysid, compid)
+
+    def pack(self, msg) -> bytes:
+        b = msg.pack(self.mav)
+        self.mav.seq = (self.mav.seq + 1) % 256
+        return b

@@ -1,0 +1,154 @@
+"""The firmware's parameter table: names, types, ranges, defaults, persistence format. Pure.
+
+Names are at most 16 characters (MAVLink ``param_id``). The table order is fixed at
+construction, so ``param_index`` and ``param_count`` are stable for the life of the process.
+Integers travel as ``MAV_PARAM_TYPE_INT32`` with C-cast encoding (the float carries the integer
+value); floats as ``MAV_PARAM_TYPE_REAL32``. Every parameter is documented in docs/mavlink.md.
+"""
+
+from __future__ import annotations
+
+import json
+import math
+from dataclasses import dataclass
+
+from .link import contract
+
+REAL32 = contract.mavlink.MAV_PARAM_TYPE_REAL32
+INT32 = contract.mavlink.MAV_PARAM_TYPE_INT32
+
+
+@dataclass(frozen=True)
+class ParamSpec:
+    name: str
+    default: float
+    lo: float
+    hi: float
+    kind: int  # REAL32 or INT32
+    unit: str
+    doc: str
+
+
+class ParamError(ValueError):
+    """A parameter name is unknown or a value is out of range (message says what is allowed)."""
+
+
+def default_specs(*, gains: dict, rate_limits: dict, n_ctrl: dict, mode: int) -> list[ParamSpec]:
+    """The firmware's parameter table.
+
+    Parameters
+    ----------
+    gains, rate_limits : dict
+        Per axis (``"pitch"``, ``"roll"``) outer-loop defaults [1/s] and [rad/s], from the active
+        coefficient files' ``outer_loop``.
+    n_ctrl : dict
+        Number of coefficient files loaded per axis (the range of CTRL_PITCH / CTRL_ROLL).
+    mode : int
+        Default FLT_MODE (0 rate, 1 attitude).
+    """
+    specs = []
+    for ax, suf in (("pitch", "P"), ("roll", "R")):
+        specs.append(ParamSpec(f"ATT_GAIN_{suf}", gains[ax], 0.0, 100.0, REAL32, "1/s",
+                               f"outer attitude loop gain, {ax}"))
+    for ax, suf in (("pitch", "P"), ("roll", "R")):
+        specs.append(ParamSpec(f"RATE_LIM_{suf}", rate_limits[ax], 0.01, 20.0, REAL32, "rad/s",
+                               f"outer-loop rate-command limit, {ax}"))
+    specs += [
+        ParamSpec("SP_ATT_MAX", 0.5, 0.0, 1.5, REAL32, "rad", "attitude setpoint limit (both axes)"),
+        ParamSpec("SP_RATE_MAX", 2.0, 0.0, 20.0, REAL32, "rad/s", "rate setpoint limit (both axes)"),
+        ParamSpec("SP_SOURCE", 0, 0, 2, INT32, "",
+                  "setpoint source: 0 auto (external while fresh, else scenario), 1 scenario, 2 external"),
+        ParamSpec("SP_TIMEOUT_S", 1.0, 0.05, 60.0, REAL32, "s", "external setpoint staleness limit"),
+        ParamSpec("FLT_MODE", mode, 0, 1, INT32, "", "scenario setpoint mode: 0 rate, 1 attitude"),
+        ParamSpec("SCN_AMP", 0.1, 0.0, 1.0, REAL32, "rad or rad/s", "built-in scenario amplitude"),
+        ParamSpec("HIL_TIMEOUT_S", contract.HIL_LINK_TIMEOUT_S, 0.05, 10.0, REAL32, "s",
+                  "plant link-loss timeout (no accepted HIL_SENSOR) before failsafe"),
+        ParamSpec("CTRL_PITCH", 0, 0, max(n_ctrl.get("pitch", 0) - 1, 0), INT32, "",
+                  "active pitch coefficient file (index among the pitch files of --coeffs)"),
+        ParamSpec("CTRL_ROLL", 0, 0, max(n_ctrl.get("roll", 0) - 1, 0), INT32, "",
+                  "active roll coefficient file (index among the roll files of --coeffs)"),
+    ]
+    for _msgid, (name, hz) in contract.STREAMS.items():
+        specs.append(ParamSpec(name, hz, 0.0, contract.MAX_STREAM_HZ, REAL32, "Hz",
+                               "GCS stream rate (0 off)"))
+    for s in specs:
+        assert len(s.name) <= 16, s.name
+    return specs
+
+
+class ParamTable:
+    """Values of a fixed list of :class:`ParamSpec`, with range checks."""
+
+    def __init__(self, specs: list[ParamSpec]):
+        self.specs = list(specs)
+        self._index = {s.name: i for i, s in enumerate(self.specs)}
+        self.values = [float(s.default) for s in self.specs]
+
+    def __len__(self) -> int:
+        return len(self.specs)
+
+    def __contains__(self, name: str) -> bool:
+        return name in self._index
+
+    def index(self, name: str) -> int:
+        try:
+            return self._index[name]
+        except KeyError:
+            raise ParamError(f"unknown parameter {name!r}") from None
+
+    def get(self, name: str) -> float:
+        return self.values[self.index(name)]
+
+    def spec(self, name: str) -> ParamSpec:
+        return self.specs[self.index(name)]
+
+    def check(self, name: str, value: float) -> float:
+        """The value ``name`` would take, or :class:`ParamError` saying the allowed range."""
+        s = self.spec(name)
+        try:
+            v = float(value)
+        except (TypeError, ValueError):
+            raise ParamError(f"{name}: value {value!r} is not a number") from None
+        if not math.isfinite(v):
+            raise ParamError(f"{name}: value must be finite")
+        if s.kind == INT32:
+            if v != round(v):
+                raise ParamError(f"{name}: must be an integer, got {v:g}")
+            v = float(round(v))
+        if not s.lo <= v <= s.hi:
+            raise ParamError(f"{name}={v:g} out of range [{s.lo:g}, {s.hi:g}]")
+        return v
+
+    def set(self, name: str, value: float) -> float:
+        """Range-check and store; returns the stored value."""
+        v = self.check(name, value)
+        self.values[self._index[name]] = v
+        return v
+
+    def as_dict(self) -> dict:
+        return {s.name: (int(v) if s.kind == INT32 else v) for s, v in zip(self.specs, self.values)}
+
+    def dumps(self) -> str:
+        return json.dumps({"schema": "firmware_model.params", "params": self.as_dict()}, indent=1) + "\n"
+
+    def parse_file(self, text: str, source: str) -> dict:
+        """Validate a parameter file's text; returns ``{name: value}`` without applying it.
+
+        Raises
+        ------
+        ParamError
+            Not JSON, wrong shape, unknown name or a value out of range (the message names it).
+        """
+        try:
+            doc = json.loads(text)
+        except json.JSONDecodeError as e:
+            raise ParamError(f"{source}: not valid JSON: {e}") from None
+        if not isinstance(doc, dict) or not isinstance(doc.get("params"), dict):
+            raise ParamError(f"{source}: expected an object {{\"params\": {{NAME: value, ...}}}}")
+        out = {}
+        for name, value in doc["params"].items():
+            try:
+                out[name] = self.check(name, value)
+            except ParamError as e:
+                raise ParamError(f"{source}: {e}") from None
+        return out

@@ -1,0 +1,239 @@
+"""Test-side helpers: hand-built coefficient documents, a firmware subprocess, a MAVLink peer.
+
+Used by tests/test_firmware_*.py and tools/bench_loop.py; a launcher (the SITL orchestrator)
+may use :class:`FirmwareProcess` too. Everything talks over UDP on 127.0.0.1.
+"""
+
+from __future__ import annotations
+
+import os
+import select
+import signal
+import socket
+import subprocess
+import sys
+import threading
+import time
+
+import numpy as np
+
+from .coeffs import finalize
+from .link import contract
+from .link.mavio import Decoder, Encoder
+
+mavlink = contract.mavlink
+
+
+def coeff_doc(A, B, C, D, *, axis="pitch", inputs=("rate_error",), rate_hz=400.0, L=None,
+              u_min=-1.0, u_max=1.0, method="test", outer_loop=None) -> dict:
+    """A finalized coefficient document around hand-made discrete matrices."""
+    A = np.atleast_2d(np.asarray(A, float))
+    n = A.shape[0]
+    doc = {
+        "airframe": "test",
+        "axis": axis,
+        "method": method,
+        "sample_rate_hz": float(rate_hz),
+        "inputs": [{"name": i, "unit": "rad/s" if "rate" in i else "rad"} for i in inputs],
+        "outputs": [{"name": "delta", "unit": "normalized"}],
+        "discrete": {
+            "A": A.reshape(n, n), "B": np.asarray(B, float).reshape(n, len(inputs)),
+            "C": np.asarray(C, float).reshape(1, n), "D": np.asarray(D, float).reshape(1, len(inputs)),
+            "dt": 1.0 / rate_hz, "method": "hand", "prewarp_rad_s": None,
+        },
+        "actuator": {"min": u_min, "max": u_max, "rate_limit_per_s": 20.0},
+    }
+    if L is not None:
+        doc["anti_windup"] = {"L": np.asarray(L, float).reshape(n, 1), "form": "observer"}
+    if outer_loop is not None:
+        doc["outer_loop"] = dict(outer_loop)
+    return finalize(doc)
+
+
+def pi_doc(kp=0.5, ki=2.0, *, axis="pitch", rate_hz=400.0, aw=True, u_max=1.0, **kw) -> dict:
+    """A discrete PI rate controller (forward Euler integrator), order 1, input rate_error.
+
+    x+ = x + dt e, u = ki x + kp e. With ``aw`` the observer gain is ``L = 1/ki`` (back-calculation:
+    the integrator is pulled back by the saturation excess).
+    """
+    dt = 1.0 / rate_hz
+    return coeff_doc([[1.0 - 1e-9]], [[dt]], [[ki]], [[kp]], axis=axis, rate_hz=rate_hz,
+                     L=[[0.5 / ki]] if aw else None, u_min=-u_max, u_max=u_max, **kw)
+
+
+def random_stable_doc(n: int, m: int = 1, *, seed=0, axis="pitch", inputs=None, rate_hz=400.0, **kw) -> dict:
+    """A random stable discrete system of order ``n`` with ``m`` inputs (spectral radius 0.95)."""
+    rng = np.random.default_rng(seed)
+    A = rng.normal(size=(n, n))
+    A *= 0.95 / max(abs(np.linalg.eigvals(A)))
+    inputs = inputs or ("rate_error", "rate", "rate_cmd")[:m]
+    return coeff_doc(A, rng.normal(size=(n, m)) * 0.1, rng.normal(size=(1, n)) * 0.1,
+                     rng.normal(size=(1, m)) * 0.1, axis=axis, inputs=inputs, rate_hz=rate_hz, **kw)
+
+
+def free_port() -> int:
+    """A UDP port that was free a moment ago on 127.0.0.1."""
+    s = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
+    s.bind((contract.HOST, 0))
+    p = s.getsockname()[1]
+    s.close()
+    return p
+
+
+class FirmwareProcess:
+    """``python -m firmware_model`` as a child process; a context manager that always stops it.
+
+    Parameters
+    ----------
+    args : list of str
+        Command-line arguments (``--hil``/``--gcs`` default to port 0; the actual ports are read
+        from the READY line into :attr:`hil` and :attr:`gcs`).
+    """
+
+    def __init__(self, args, *, ready_timeout=20.0, env=None):
+        self.args = list(args)
+        if not any(a.startswith("--hil") for a in self.args):
+            self.args += ["--hil", f"{contract.HOST}:0"]
+        if not any(a == "--gcs" or a.startswith("--gcs=") for a in self.args):
+            self.args += ["--gcs", f"{contract.HOST}:0"]
+        self.ready_timeout = ready_timeout
+        self.env = env
+        self.proc = None
+        self.lines: list[str] = []
+        self.hil = self.gcs = None
+        self._reader = None
+        self._ready = threading.Event()
+
+    def __enter__(self):
+        env = dict(os.environ if self.env is None else self.env)
+        env.setdefault("PYTHONUNBUFFERED", "1")
+        self.proc = subprocess.Popen([sys.executable, "-m", "firmware_model", *self.args],
+                                     stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True, env=env)
+        self._reader = threading.Thread(target=self._read, daemon=True)
+        self._reader.start()
+        if not self._ready.wait(self.ready_timeout):
+            err = self.stop()
+            raise RuntimeError(f"firmware did not become ready: rc={self.proc.returncode} stderr={err!r}")
+        return self
+
+    def _read(self):
+        for line in self.proc.stdout:
+            line = line.rstrip("\n")
+            self.lines.append(line)
+            if line.startswith("READY "):
+                kv = dict(tok.split("=", 1) for tok in line.split()[1:])
+                self.hil = contract.parse_address(kv["hil"])
+                self.gcs = contract.parse_address(kv["gcs"])
+                self._ready.set()
+        self._ready.set()
+
+    def stop(self, sig=signal.SIGINT, timeout=10.0) -> str:
+        """Signal the process, wait, kill on timeout. Returns its stderr."""
+        if self.proc is None:
+            return ""
+        if self.proc.poll() is None:
+            self.proc.send_signal(sig)
+            try:
+                self.proc.wait(timeout)
+            except subprocess.TimeoutExpired:
+                self.proc.kill()
+                self.proc.wait(5)
+        err = self.proc.stderr.read() if self.proc.stderr else ""
+        if self._reader is not None:
+            self._reader.join(5)
+        self.stderr = err
+        return err
+
+    def __exit__(self, *exc):
+        self.stop()
+        for f in (self.proc.stdout, self.proc.stderr):
+            if f:
+                f.close()
+        return False
+
+    def events(self, name: str) -> list[str]:
+        return [ln for ln in list(self.lines) if f" {name}" in ln and ln.startswith("fw ")]
+
+
+class Peer:
+    """A UDP MAVLink peer on 127.0.0.1 (plays the simulator or a ground station).
+
+    Parameters
+    ----------
+    target : (str, int)
+        The firmware address this peer sends to.
+    sysid, compid : int
+        Source identity of the messages this peer sends.
+    """
+
+    def __init__(self, target, *, sysid=contract.GCS_SYSID, compid=contract.GCS_COMPID):
+        self.target = tuple(target)
+        self.sock = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
+        self.sock.bind((contract.HOST, 0))
+        self.enc = Encoder(sysid, compid)
+        self.mav = self.enc.mav
+        self.dec = Decoder(own_sysid=sysid)
+
+    def close(self):
+        self.sock.close()
+
+    def __enter__(self):
+        return self
+
+    def __exit__(self, *exc):
+        self.close()
+
+    def send(self, msg) -> None:
+        self.sock.sendto(self.enc.pack(msg), self.target)
+
+    def send_raw(self, data: bytes) -> None:
+        self.sock.sendto(data, self.target)
+
+    def recv(self, types=None, timeout=5.0, where=None):
+        """The next message of one of ``types`` (str or tuple) satisfying ``where``, or None."""
+        if isinstance(types, str):
+            types = (types,)
+        end = time.monotonic() + timeout
+        while True:
+            left = end - time.monotonic()
+            if left <= 0:
+                return None
+            r, _, _ = select.select([self.sock], [], [], left)
+            if not r:
+                return None
+            data, _ = self.sock.recvfrom(65536)
+            for m in self.dec.decode(data):
+                if (types is None or m.get_type() in types) and (where is None or where(m)):
+                    return m
+
+    def collect(self, duration: float, types=None) -> list:
+        """Every message (of ``types``) received during ``duration`` seconds."""
+        if isinstance(types, str):
+            types = (types,)
+        out = []
+        end = time.monotonic() + duration
+        while True:
+            left = end - time.monotonic()
+            if left <= 0:
+                return out
+            r, _, _ = select.select([self.sock], [], [], left)
+            if not r:
+                continue
+            data, _ = self.sock.recvfrom(65536)
+            out += [m for m in self.dec.decode(data) if types is None or m.get_type() in types]
+
+    def command(self, cmd, *params, timeout=5.0, target_system=contract.FIRMWARE_SYSID):
+        """Send COMMAND_LONG and return its COMMAND_ACK (or None)."""
+        p = list(params) + [0.0] * (7 - len(params))
+        self.send(self.mav.command_long_encode(target_system, contract.FIRMWARE_COMPID, cmd, 0, *p))
+        return self.recv("COMMAND_ACK", timeout, where=lambda m: m.command == cmd)
+
+    def hil_sensor(self, time_usec, p=0.0, q=0.0, r=0.0):
+        """Send HIL_SENSOR with body rates p (roll), q (pitch), r (yaw) [rad/s]."""
+        self.send(self.mav.hil_sensor_encode(int(time_usec), 0, 0, -9.81, p, q, r, 0, 0, 0, 1013.0, 0, 0, 20.0,
+                                             contract.HIL_SENSOR_GYRO_BITS, 0))
+
+    def hil_state(self, time_usec, roll=0.0, pitch=0.0, p=0.0, q=0.0, quat=None):
+        quat = quat if quat is not None else contract.quaternion_from_euler(roll, pitch, 0.0)
+        self.send(self.mav.hil_state_quaternion_encode(int(time_usec), quat, p, q, 0.0, 0, 0, 0, 0, 0, 0,
+                                                       0, 0, 0, 0, 0))

@@ -1,0 +1,139 @@
+"""Nominal performance and transient analysis of one axis's controller (pure functions).
+
+* ``np_peak``: ‖[Wp S; Wu K S]‖∞ from the generalized plant (thesis 3.10.1), with its frequency.
+* step responses for the nominal plant and the thesis's perturbed family (wn ±30 %, ζ ±25 %),
+* rejection of a 0.1 output-disturbance step,
+* the sensitivity against 1/Wp over frequency (data for the figures).
+
+DI controllers (inputs attitude_cmd, attitude, rate) are analyzed on their attitude loop:
+the thesis's 0.2 s settling / 5 % overshoot, and the degradation with wn +10 %, ζ +5 %.
+"""
+
+from __future__ import annotations
+
+import itertools
+
+import control as ct
+import numpy as np
+
+from ..airframe import Axis
+from ..design.di import di_closed_loop
+from ..models.generalized import IN_D, OUT_EP, OUT_EU, close_loop, generalized_plant
+from ..models.uncertain import nominal_plant, plant_from_percent
+from .loops import is_stable, rate_loop
+from .metrics import disturbance_metrics, iae, step_metrics
+
+#: the thesis's transient checks (3.10.3): percentage changes of wn and zeta
+FAMILY_WN_PCT = (-30.0, 0.0, 30.0)
+FAMILY_ZETA_PCT = (-25.0, 0.0, 25.0)
+DI_PERTURBATION = (10.0, 5.0)  # thesis figures 8/9: +10 % on wn, +5 % on zeta
+DISTURBANCE = 0.1  # thesis: disturbance step of 0.1
+
+
+def np_peak(axis: Axis, K: ct.StateSpace) -> dict:
+    """Nominal performance ‖[Wp S; Wu K S]‖∞ and where it peaks."""
+    M = close_loop(generalized_plant(axis), K)
+    Np = M[[OUT_EP, OUT_EU], [IN_D]]
+    if not is_stable(M):
+        return {"peak": float("inf"), "peak_frequency_rad_s": None, "stable": False}
+    peak, w = ct.linfnorm(Np)
+    return {"peak": float(peak), "peak_frequency_rad_s": float(w), "stable": True}
+
+
+def _time(duration: float, n: int = 4001):
+    return np.linspace(0.0, duration, n)
+
+
+def rate_step_family(axis: Axis, K, duration: float = 5.0) -> list[dict]:
+    """Rate step responses for every (wn %, zeta %) of the thesis's perturbed family."""
+    t = _time(duration)
+    out = []
+    for wn_pct, z_pct in itertools.product(FAMILY_WN_PCT, FAMILY_ZETA_PCT):
+        G = plant_from_percent(axis, wn_pct, z_pct)
+        cl = rate_loop(G, K)
+        stable = is_stable(cl)
+        r = ct.forced_response(cl[:, 0], t, np.ones_like(t))
+        y, u = r.outputs[0], r.outputs[1]
+        m = step_metrics(t, y) if stable else {}
+        out.append({"wn_pct": wn_pct, "zeta_pct": z_pct, "stable": stable, "t": t, "y": y, "u": u, **m})
+    return out
+
+
+def analyze_rate_controller(axis: Axis, K, duration: float = 5.0) -> dict:
+    """Everything issue-level users ask of a rate controller, as one dict (arrays included)."""
+    K = ct.ss(K)
+    G = nominal_plant(axis)
+    cl = rate_loop(G, K)
+    t = _time(duration)
+    step = ct.forced_response(cl[:, 0], t, np.ones_like(t))
+    dist = ct.forced_response(cl[:, 1], t, DISTURBANCE * np.ones_like(t))
+    fam = rate_step_family(axis, K, duration)
+    w = np.logspace(-3, 4, 600)
+    S = cl[0, 1]
+    S_mag = np.abs(S(1j * w)).ravel()
+    inv_wp = 1.0 / np.abs(axis.wp.tf()(1j * w)).ravel()
+    stable_family = [f for f in fam if f["stable"]]
+    worst_os = max((f["overshoot_pct"] for f in stable_family), default=float("nan"))
+    worst_ts = max((f["settling_time_s"] for f in stable_family), default=float("nan"))
+    return {
+        "kind": "rate",
+        "stable": is_stable(cl),
+        "np_peak": np_peak(axis, K),
+        "step": step_metrics(t, step.outputs[0]),
+        "step_iae": iae(t, 1.0 - step.outputs[0]),
+        "step_peak_actuator": float(np.max(np.abs(step.outputs[1]))),
+        "disturbance": {"size": DISTURBANCE, **disturbance_metrics(t, dist.outputs[0], DISTURBANCE)},
+        "family": {
+            "wn_pct": list(FAMILY_WN_PCT),
+            "zeta_pct": list(FAMILY_ZETA_PCT),
+            "all_stable": all(f["stable"] for f in fam),
+            "worst_overshoot_pct": worst_os,
+            "worst_settling_time_s": worst_ts,
+        },
+        "curves": {
+            "t": t,
+            "step_y": step.outputs[0],
+            "step_u": step.outputs[1],
+            "dist_y": dist.outputs[0],
+            "family": fam,
+            "w": w,
+            "S": S_mag,
+            "inv_wp": inv_wp,
+        },
+    }
+
+
+def analyze_di(axis: Axis, duration: float = 1.0) -> dict:
+    """Attitude-step analysis of the DI controller, nominal and perturbed (thesis figs 4–9)."""
+    t = _time(duration)
+    runs = {}
+    for label, (wn_pct, z_pct) in {"nominal": (0.0, 0.0), "perturbed": DI_PERTURBATION}.items():
+        G = plant_from_percent(axis, wn_pct, z_pct)
+        cl = di_closed_loop(axis, G)
+        r = ct.forced_response(cl[:, 0], t, np.ones_like(t))
+        att, rate, rate_des, u = r.outputs
+        runs[label] = {
+            "wn_pct": wn_pct,
+            "zeta_pct": z_pct,
+            "attitude": step_metrics(t, att),
+            "rate_tracking_error_max": float(np.max(np.abs(rate - rate_des))),
+            "peak_actuator": float(np.max(np.abs(u))),
+            "max_pole_real": float(np.max(cl.poles().real)),
+            "curves": {"t": t, "attitude": att, "rate": rate, "rate_des": rate_des, "u": u},
+        }
+    return {
+        "kind": "di",
+        "step": {k: runs["nominal"]["attitude"][k] for k in ("overshoot_pct", "settling_time_s", "rise_time_s")},
+        "nominal": runs["nominal"],
+        "perturbed": runs["perturbed"],
+        "np_peak": None,
+    }
+
+
+def strip_curves(result: dict) -> dict:
+    """A copy without the array-valued ``curves`` entries (for JSON output)."""
+    if isinstance(result, dict):
+        return {k: strip_curves(v) for k, v in result.items() if k != "curves"}
+    if isinstance(result, list):
+        return [strip_curves(v) for v in result]
+    return result

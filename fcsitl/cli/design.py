@@ -1,0 +1,121 @@
+"""``fcsitl design``: synthesize, discretize and write one axis's coefficient file."""
+
+from __future__ import annotations
+
+import argparse
+from pathlib import Path
+
+import firmware_model.coeffs as schema
+
+from ..analysis.summary import analyze_controller, json_summary
+from ..design.hinf import format_gamma_table, GammaTest
+from ..design.pipeline import METHODS, design
+from ._common import add_airframe, fmt, print_json, progress
+
+HELP = """\
+Design a rate controller for one axis and write its coefficient file (JSON, schema in
+docs/coefficient-file.md): the continuous controller, its Tustin discretization at the runtime
+rate, an anti-windup observer gain, second-order sections and the design figures.
+
+methods:
+  hinf   H∞ mixed sensitivity S/KS; γ iteration from 10 down to 1 (tolerance 1e-3) as the
+         thesis ran it, or --gamma G for the central controller at exactly G
+  lsdp   Glover–McFarlane loop shaping with the airframe's W1/W2; γ = factor · γmin
+  di     dynamic inversion with second-order desired dynamics and an attitude outer loop
+  mu     µ-synthesis by D-K iteration (issue 3)
+
+examples:
+  fcsitl design --method hinf --axis pitch -o hinf_pitch.json
+  fcsitl design --method hinf --axis roll --gamma 1.2 --rate 1000
+  fcsitl design --method lsdp --axis pitch --factor 1.05 --json
+"""
+
+
+def register(sub) -> None:
+    p = sub.add_parser(
+        "design",
+        help="synthesize one axis's controller and write its coefficient file",
+        description=HELP,
+        formatter_class=argparse.RawDescriptionHelpFormatter,
+    )
+    p.add_argument("--method", choices=METHODS, required=True)
+    p.add_argument("--axis", choices=("pitch", "roll"), required=True)
+    add_airframe(p)
+    p.add_argument("--rate", type=float, metavar="HZ", help="runtime loop rate [Hz] (default: the airframe's, 400)")
+    p.add_argument("--gamma", type=float, metavar="G", help="hinf: synthesize at this γ instead of iterating")
+    p.add_argument("--factor", type=float, default=1.1, help="lsdp: γ = factor · γmin, > 1 (default 1.1, like ncfsyn)")
+    p.add_argument("--prewarp", type=float, metavar="RAD_S", help="Tustin prewarp frequency [rad/s]")
+    p.add_argument(
+        "--fast",
+        choices=("refuse", "residualize"),
+        default="refuse",
+        help="what to do with controller poles beyond the Nyquist frequency (default: refuse)",
+    )
+    p.add_argument("--order", type=int, metavar="N", help="reduce the controller to N states (balanced truncation)")
+    p.add_argument("--mu-mode", choices=("complex", "mixed"), default=None, help="mu: D step with real δ treated as complex (dkit) or mixed µ (D-G-K)")
+    p.add_argument("--max-iter", type=int, default=None, help="mu: maximum D-K iterations")
+    p.add_argument("-o", "--output", metavar="FILE", help="coefficient file to write (default: METHOD_AXIS.json)")
+    p.add_argument("--no-analysis", action="store_true", help="skip the analysis of the designed loop")
+    p.add_argument("--json", action="store_true", help="print one JSON object on stdout")
+    p.add_argument("-q", "--quiet", action="store_true", help="no progress on stderr")
+    p.set_defaults(func=run)
+
+
+def run(args) -> int:
+    say = progress(args.quiet)
+    mu_options = {}
+    if args.mu_mode:
+        mu_options["mode"] = args.mu_mode
+    if args.max_iter:
+        mu_options["max_iter"] = args.max_iter
+    if args.method != "mu" and mu_options:
+        raise ValueError("--mu-mode and --max-iter apply to --method mu only")
+    if args.method != "hinf" and args.gamma is not None:
+        raise ValueError("--gamma applies to --method hinf only")
+    out = design(
+        args.method,
+        args.axis,
+        airframe=args.airframe,
+        rate_hz=args.rate,
+        gamma=args.gamma,
+        factor=args.factor,
+        prewarp_rad_s=args.prewarp,
+        fast=args.fast,
+        order=args.order,
+        mu_options=mu_options or None,
+        progress=say,
+    )
+    path = Path(args.output or f"{args.method}_{args.axis}.json")
+    schema.dump(out.doc, path)
+    say(f"wrote {path} (order {out.K.nstates}, {out.doc['sample_rate_hz']:g} Hz, sha256 {out.doc['sha256'][:12]})")
+    res = None
+    if not args.no_analysis:
+        from ..airframe import load_airframe
+
+        af = load_airframe(args.airframe)
+        res = analyze_controller(af.axis(args.axis), out.K, args.method, robust=False, progress=say)
+    summary = json_summary(args.method, args.axis, res, out.figures, str(path)) if res else {
+        "method": args.method, "axis": args.axis, "file": str(path), **{k: out.figures.get(k) for k in ("gamma", "emax", "order")}
+    }
+    if "gamma_iterations" in out.details:
+        summary["gamma_iterations"] = out.details["gamma_iterations"]
+    if "iterations" in out.details:
+        summary["iterations"] = out.details["iterations"]
+    summary["warnings"] = out.doc["provenance"]["warnings"]
+    if args.json:
+        print_json(summary)
+        return 0
+    if "gamma_iterations" in out.details and args.gamma is None:
+        print(format_gamma_table([GammaTest(**t) for t in out.details["gamma_iterations"]]))
+    print(f"{args.method} {args.axis}: order {out.K.nstates}, file {path}")
+    for k in ("gamma", "gamma_opt", "emax", "gamma_min"):
+        if k in out.figures:
+            print(f"  {k:10s} {fmt(out.figures[k], '.6g')}")
+    if res:
+        if summary.get("np_peak") is not None:
+            print(f"  NP peak    {fmt(summary['np_peak'], '.5g')} at {fmt(summary['np_peak_frequency_rad_s'], '.4g')} rad/s")
+        st = summary["step"]
+        print(f"  step       overshoot {fmt(st['overshoot_pct'], '.3g')} %, settling (2 %) {fmt(st['settling_time_s'], '.3g')} s")
+    for w in summary["warnings"]:
+        print(f"  warning: {w}")
+    return 0

@@ -1,0 +1,228 @@
+"""Reproduce the thesis: every method × axis, compared number by number (pure computation).
+
+:func:`reproduce` returns rows and the per-controller results; :func:`markdown` renders the
+comparison table that ``fcsitl reproduce`` writes to ``thesis-comparison.md``.
+"""
+
+from __future__ import annotations
+
+import math
+from collections.abc import Callable
+
+import control as ct
+import numpy as np
+
+from .airframe import Airframe, load_airframe
+from .analysis.summary import analyze_controller
+from .design.pipeline import design
+from .thesis import CONTROLLERS, REFERENCE
+
+#: explanations of differences we found and can show evidence for
+NOTES = {
+    "wp_weight": (
+        "The thesis text (3.6.2) prints Wp(pitch) with denominator s²+2.55s+0.01 and Wp(roll) = "
+        "0.95(s²+7s+27)/(s²+3s+0.01), but its printed matrices Ppitch/Proll (3.7.1/3.7.2) are the balanced "
+        "realizations of 0.95(s²+6.5s+30)/(s²+2.5s+0.01) and 0.95(s²+6.8s+30)/(s²+2.55s+0.01); only these "
+        "reproduce Kpitch/Kroll (to 0.02 %) and the NP peaks. The airframe ships the weights the thesis computed with."
+    ),
+    "w1_gain": (
+        "The thesis text (4.5.1) prints W1(pitch) = 9(0.8s+7)/(s+0.03), but Kfinal_pitch (4.6.2) = "
+        "−(8s+70)/(s+0.03)·Kpitch_lsdp, i.e. gain 10; gain 10 gives emax 0.38435 exactly, gain 9 gives 0.38612."
+    ),
+    "gamma": (
+        "Table 3's last printed γ (1.018) is not the controller's γ: MATLAB's bisection from γ=10 towards the lower "
+        "bound 1 with tolerance 1e-3 continues to γ = 1 + 9/2¹⁴ = 1.000549, and the central controller there "
+        "reproduces Kpitch and Kroll (3.9.2) coefficient by coefficient."
+    ),
+    "kpitch_typo": (
+        "Kpitch's s² numerator coefficient is printed 2020; ours is 2.020e4: a dropped digit (every other "
+        "coefficient agrees to < 0.05 %, and 2.020e4 is what the printed γ iteration's controller has)."
+    ),
+    "klsdp_roll_typo": (
+        "Kroll_lsdp (4.6.1) prints −1543 s; the product with W1 that the thesis prints as Kfinal_roll requires "
+        "−1.543e4 s (10·x + 65·645 = 1.962e5), which is also what we compute."
+    ),
+    "hinf_family": (
+        "The thesis says all perturbed plants (wn ±30 %, ζ ±25 %) stay stable with the H∞ controller (fig. 32). "
+        "For pitch, wn −30 % with ζ −25 % is unstable with the thesis's own controller (closed-loop pole "
+        "0.26 ± 7.95j rad/s): wn −30 % means m = 1/wn² +104 %, far outside the ±30 % box the µ analysis covers."
+    ),
+    "lsdp_np": (
+        "The LSDP loop is judged in the thesis against W1, not Wp; W1 has no integrator, so |Wp S| is large at "
+        "low frequency (Wp(0) = 2850) and ‖[Wp S; Wu K S]‖∞ > 1 for LSDP."
+    ),
+}
+
+
+def _rel(ours, ref):
+    if ours is None or ref is None:
+        return None
+    if isinstance(ours, float) and math.isinf(ours):
+        return math.inf
+    return abs(ours - ref) / abs(ref) if ref else abs(ours)
+
+
+def coefficient_errors(K: ct.StateSpace, num_ref, den_ref) -> list[dict]:
+    """Compare a SISO controller's monic transfer-function coefficients with printed ones."""
+    tf = ct.tf(ct.ss(K))
+    num = np.asarray(tf.num[0][0], float)
+    den = np.asarray(tf.den[0][0], float)
+    num, den = num / den[0], den / den[0]
+    rows = []
+    for kind, ours, ref in (("num", num, num_ref), ("den", den, den_ref)):
+        ours = ours[-len(ref):] if len(ours) >= len(ref) else np.r_[np.zeros(len(ref) - len(ours)), ours]
+        for i, (o, r) in enumerate(zip(ours, ref)):
+            power = len(ref) - 1 - i
+            rows.append({"coef": f"{kind} s^{power}", "thesis": float(r), "ours": float(o), "rel_err": _rel(float(o), float(r))})
+    return rows
+
+
+def _row(method, axis, quantity, ours, *, ref_key=None, tol=None, note=None, thesis=None, source=None):
+    ref = REFERENCE.get((method, ref_key or quantity))
+    if thesis is None and ref:
+        thesis = ref.get(axis)
+        source = source or ref.get("source")
+        tol = tol if tol is not None else ref.get("rtol")
+    rel = _rel(ours, thesis) if isinstance(ours, (int, float)) and isinstance(thesis, (int, float)) else None
+    if ref and ref.get("bound") == "max" and isinstance(ours, (int, float)):
+        status = "match" if ours <= thesis else "differs"
+        tol = "≤ thesis"
+    elif tol is None or rel is None:
+        status = "reported"
+    else:
+        status = "match" if rel <= tol else "differs"
+    return {
+        "method": method,
+        "axis": axis,
+        "quantity": quantity,
+        "thesis": thesis,
+        "ours": ours,
+        "rel_diff": rel,
+        "tolerance": tol,
+        "status": status,
+        "source": source,
+        "note": note,
+    }
+
+
+def reproduce(
+    airframe: Airframe | str | None = None,
+    methods=("hinf", "lsdp", "di", "mu"),
+    *,
+    robust: bool = True,
+    progress: Callable[[str], None] | None = None,
+) -> dict:
+    """Design and analyze every method × axis; return ``{"rows": [...], "results": {...}}``."""
+    af = airframe if isinstance(airframe, Airframe) else load_airframe(airframe)
+    say = progress or (lambda s: None)
+    rows: list[dict] = []
+    results: dict = {}
+    for method in methods:
+        for axis in ("pitch", "roll"):
+            say(f"[{method} {axis}] design")
+            try:
+                out = design(method, axis, airframe=af, progress=None)
+            except Exception as e:  # a missing optional method is reported, not fatal
+                if method == "mu":
+                    rows.append(_row(method, axis, "design", None, note=f"not run: {e}"))
+                    continue
+                raise
+            say(f"[{method} {axis}] analysis")
+            res = analyze_controller(af.axis(axis), out.K, method, robust=robust)
+            results[(method, axis)] = {"outcome": out, "analysis": res}
+            rows.extend(_rows_for(method, axis, out, res))
+    return {"rows": rows, "results": results, "airframe": af.name, "notes": NOTES}
+
+
+def _rows_for(method, axis, out, res) -> list[dict]:
+    rows = []
+    f = out.figures
+    if method == "hinf":
+        rows.append(_row(method, axis, "gamma (controller)", f["gamma"], thesis=REFERENCE[("hinf", "gamma_last_printed")][axis], source="Table 3", note="gamma"))
+        rows.append(_row(method, axis, "gamma optimal", f["gamma_opt"], note="not printed in the thesis"))
+        rows.append(_row(method, axis, "NP peak", res["np_peak"]["peak"], ref_key="np_peak"))
+    if method == "lsdp":
+        rows.append(_row(method, axis, "emax", f["emax"], ref_key="emax", note="w1_gain" if axis == "pitch" else None))
+        rows.append(_row(method, axis, "NP peak (Wp, Wu)", res["np_peak"]["peak"], note="lsdp_np"))
+    if (method, axis) in CONTROLLERS:
+        num, den, src = CONTROLLERS[(method, axis)]
+        errs = coefficient_errors(out.K, num, den)
+        typo = None
+        if (method, axis) == ("hinf", "pitch"):
+            typo = "num s^2"
+        worst = max((e for e in errs if e["coef"] != typo), key=lambda e: e["rel_err"])
+        rows.append(
+            _row(method, axis, f"controller coefficients ({src}), max rel. error", worst["rel_err"], thesis=0.0, tol=None,
+                 note="kpitch_typo" if typo else ("klsdp_roll_typo" if (method, axis) == ("lsdp", "roll") else None))
+        )
+        rows[-1]["status"] = "match" if worst["rel_err"] <= 0.05 else "differs"
+        rows[-1]["tolerance"] = 0.05
+        rows[-1]["detail"] = errs
+    if "rs" in res:
+        rows.append(_row(method, axis, "RS µ peak", res["rs"].get("upper"), ref_key="rs_mu"))
+        if "margin" in res["rs"]:
+            rows.append(_row(method, axis, "RS margin (robstab)", res["rs"]["margin"], note="1/µ_exact; the box scaling at which the loop goes unstable"))
+    if "rp" in res:
+        rows.append(_row(method, axis, "RP µ peak", res["rp"].get("upper"), ref_key="rp_mu"))
+    if method == "mu":
+        rows.append(_row(method, axis, "controller order", f.get("order"), ref_key="order"))
+    if res["kind"] == "di":
+        rows.append(_row(method, axis, "attitude settling (2 %) [s]", res["step"]["settling_time_s"], ref_key="settling_time_s"))
+        rows.append(_row(method, axis, "attitude overshoot [%]", res["step"]["overshoot_pct"], ref_key="overshoot_pct"))
+        p = res["perturbed"]
+        rows.append(_row(method, axis, f"overshoot with wn {p['wn_pct']:+.0f} %, ζ {p['zeta_pct']:+.0f} % [%]", p["attitude"]["overshoot_pct"], note="degradation (figs 8/9)"))
+        rows.append(_row(method, axis, "rate tracking error, perturbed [rad/s per rad]", p["rate_tracking_error_max"], note="nominal: < 1e-9"))
+    else:
+        rows.append(_row(method, axis, "step overshoot, nominal [%]", res["step"]["overshoot_pct"]))
+        rows.append(_row(method, axis, "step settling (2 %), nominal [s]", res["step"]["settling_time_s"]))
+        fam = res["family"]
+        rows.append(_row(method, axis, "step overshoot, worst of family [%]", fam["worst_overshoot_pct"], ref_key="overshoot_pct"))
+        rows.append(_row(method, axis, "step settling, worst of family [s]", fam["worst_settling_time_s"], ref_key="settling_time_s"))
+        rows.append(_row(method, axis, "family all stable", fam["all_stable"], thesis=True, note="hinf_family" if (method, axis) == ("hinf", "pitch") else None))
+        rows[-1]["status"] = "match" if fam["all_stable"] else "differs"
+        rows.append(_row(method, axis, "0.1 disturbance recovery (2 %) [s]", res["disturbance"]["recovery_time_s"], thesis=1.0 if method == "hinf" else None, source="3.10.3 (within 1 s)" if method == "hinf" else None))
+    return rows
+
+
+def _fmt(x):
+    if x is None:
+        return "—"
+    if isinstance(x, bool):
+        return "yes" if x else "no"
+    if isinstance(x, float):
+        if math.isinf(x):
+            return "∞"
+        return f"{x:.5g}"
+    return str(x)
+
+
+def markdown(rep: dict, command: str = "fcsitl reproduce") -> str:
+    lines = [
+        "# Thesis comparison",
+        "",
+        f"Written by `{command}` (airframe `{rep['airframe']}`). Thesis values as printed; 'ours' computed now;",
+        "'rel. diff' = |ours − thesis| / |thesis|; status 'match' within the tolerance, 'differs' outside it (each",
+        "difference is explained in the notes), 'reported' where the thesis gives a number without a tolerance we can hold.",
+        "",
+        "| method | axis | quantity | thesis | ours | rel. diff | tol. | status | source | note |",
+        "|---|---|---|---|---|---|---|---|---|---|",
+    ]
+    for r in rep["rows"]:
+        note = r.get("note")
+        note_ref = f"[{note}](#{note})" if note in rep["notes"] else (note or "")
+        lines.append(
+            f"| {r['method']} | {r['axis']} | {r['quantity']} | {_fmt(r['thesis'])} | {_fmt(r['ours'])} | "
+            f"{_fmt(r['rel_diff'])} | {_fmt(r['tolerance'])} | {r['status']} | {r.get('source') or ''} | {note_ref} |"
+        )
+    lines += ["", "## Notes", ""]
+    for k, v in rep["notes"].items():
+        lines += [f"### {k}", "", v, ""]
+    detail = [r for r in rep["rows"] if r.get("detail")]
+    if detail:
+        lines += ["## Controller coefficients", ""]
+        for r in detail:
+            lines += [f"### {r['method']} {r['axis']}", "", "| coefficient | thesis | ours | rel. error |", "|---|---|---|---|"]
+            for e in r["detail"]:
+                lines.append(f"| {e['coef']} | {e['thesis']:.6g} | {e['ours']:.6g} | {e['rel_err']:.2e} |")
+            lines.append("")
+    return "\n".join(lines) + "\n"

@@ -1,0 +1,143 @@
+"""Command line of the plant simulator (``python -m fcsitl.plant`` and ``fcsitl plant``)."""
+
+from __future__ import annotations
+
+import argparse
+import json
+import os
+import sys
+
+from firmware_model.link import contract
+
+from ..errors import FcsitlError
+
+DESCRIPTION = """\
+Plant simulator: integrates the Joker 3 pitch and roll rate dynamics (servo, limits, delay,
+gyro noise and bias, disturbances, perturbations from the scenario) and speaks the PX4
+simulator API over UDP to the firmware's HIL port. Lockstep by default (the simulator owns
+time). Prints 'READY sim=HOST:PORT' when bound and 'DONE exit=N ...' when the flight ends, then
+writes plant.csv, plant_stats.json and hil.tlog into --out."""
+
+
+def add_arguments(p: argparse.ArgumentParser) -> None:
+    p.add_argument("--firmware", default=f"{contract.HOST}:{contract.HIL_PORT}", metavar="HOST:PORT",
+                   help="the firmware's HIL address (default %(default)s)")
+    p.add_argument("--bind", default=f"{contract.HOST}:0", metavar="HOST:PORT",
+                   help="local address of the simulator's socket (default: a free port)")
+    p.add_argument("--scenario", default="default", metavar="FILE", help="scenario TOML (default: shipped default)")
+    p.add_argument("--airframe", default=None, metavar="PATH", help="airframe TOML (default: shipped joker3)")
+    p.add_argument("--seed", type=int, default=0, help="seed of noise, turbulence and loss draws (default 0)")
+    p.add_argument("--loss", type=float, default=0.0, metavar="PCT",
+                   help="inject packet loss on this link [percent of bundles and answers dropped]")
+    p.add_argument("--rate", type=float, default=None, metavar="HZ", help="loop rate (default: the airframe's)")
+    p.add_argument("--realtime", action="store_true", help="step on the wall clock instead of lockstep")
+    p.add_argument("--timeout-ms", type=float, default=20.0, help="lockstep answer timeout before a re-send [ms]")
+    p.add_argument("--max-resends", type=int, default=3, help="re-sends per cycle before stepping on (default 3)")
+    p.add_argument("--dead-after", type=int, default=50,
+                   help="consecutive unanswered cycles that end the flight (default 50)")
+    p.add_argument("--connect-timeout", type=float, default=10.0, metavar="S", help="wait for the first answer [s]")
+    p.add_argument("--wait-arm", type=float, default=0.0, metavar="S",
+                   help="hold at t = 0 until the firmware reports armed, at most S seconds (default: do not wait)")
+    p.add_argument("--firmware-gcs", default=None, metavar="HOST:PORT",
+                   help="the firmware's GCS address: scenario setpoints go there (with a barrier) and arming is polled there")
+    p.add_argument("--setpoint-link", choices=("gcs", "hil"), default=None,
+                   help="where SET_ATTITUDE_TARGET goes: 'gcs' (needs --firmware-gcs; default when given) or 'hil'")
+    p.add_argument("--bundle", action="store_true", help="send each cycle's frames in one datagram")
+    p.add_argument("--out", default=None, metavar="DIR", help="write plant.csv, plant_stats.json, hil.tlog here")
+    p.add_argument("--progress", action="store_true", help="progress lines on stderr")
+    p.add_argument("--json", action="store_true", help="print the link statistics as JSON on stdout at the end")
+
+
+def _addr(text: str, what: str) -> tuple[str, int]:
+    try:
+        return contract.parse_address(text)
+    except ValueError as e:
+        raise FcsitlError(f"{what}: {e}") from None
+
+
+def run(args) -> int:
+    """Build the plant from the airframe and scenario and fly it. Returns the exit code."""
+    from ..airframe import load_airframe
+    from ..sitl.scenario import load_scenario
+    from .core import FlightCore
+    from .model import build_plant
+    from .sim import EXIT_OK, LinkConfig, Simulator, write_outputs
+
+    if not 0.0 <= args.loss < 100.0:
+        raise FcsitlError(f"--loss must be a percentage in [0, 100), got {args.loss}")
+    if args.timeout_ms <= 0 or args.max_resends < 0 or args.dead_after < 1:
+        raise FcsitlError("--timeout-ms must be > 0, --max-resends >= 0 and --dead-after >= 1")
+    af = load_airframe(args.airframe)
+    scn = load_scenario(args.scenario)
+    rate = float(args.rate or af.loop_rate_hz)
+    if rate <= 0:
+        raise FcsitlError("--rate must be > 0")
+    model = build_plant(af, scn, rate)
+    core = FlightCore(model, scn, rate, seed=args.seed, loss=args.loss / 100.0)
+    cfg = LinkConfig(
+        firmware=_addr(args.firmware, "--firmware"),
+        bind=_addr(args.bind, "--bind"),
+        lockstep=not args.realtime,
+        timeout_s=args.timeout_ms / 1000.0,
+        max_resends=args.max_resends,
+        dead_after=args.dead_after,
+        connect_timeout_s=args.connect_timeout,
+        wait_arm_s=args.wait_arm,
+        bundle=args.bundle,
+        progress=args.progress,
+        firmware_gcs=_addr(args.firmware_gcs, "--firmware-gcs") if args.firmware_gcs else None,
+        setpoint_link=args.setpoint_link or ("gcs" if args.firmware_gcs else "hil"),
+    )
+    out = args.out
+    if out:
+        os.makedirs(out, exist_ok=True)
+    try:
+        sim = Simulator(core, cfg, tlog_path=os.path.join(out, "hil.tlog") if out else None,
+                        on_hold=lambda: print("HOLD waiting for arming", flush=True))
+    except OSError as e:
+        raise FcsitlError(f"cannot open the simulator socket on {args.bind}: {e.strerror or e}") from None
+    host, port = sim.address
+    print(f"READY sim={host}:{port} firmware={cfg.firmware[0]}:{cfg.firmware[1]} "
+          f"mode={'lockstep' if cfg.lockstep else 'realtime'} rate_hz={rate:g} cycles={core.n}", flush=True)
+    try:
+        code = sim.run()
+    except KeyboardInterrupt:
+        sim.stats.aborted = "interrupted"
+        code = 130
+    finally:
+        sim.close()
+    st = sim.stats
+    print(f"DONE exit={code} cycles={st.cycles} sim_s={st.sim_s:.3f} wall_s={st.wall_s:.3f} "
+          f"resends={st.resends} lost={st.lost_out + st.lost_in}", flush=True)
+    if st.aborted:
+        print(f"plant: {st.aborted}", file=sys.stderr, flush=True)
+    meta = {
+        "exit_code": code,
+        "seed": args.seed,
+        "loss_pct": args.loss,
+        "rate_hz": rate,
+        "mode": "lockstep" if cfg.lockstep else "realtime",
+        "scenario": scn.source,
+        "scenario_name": scn.name,
+        "airframe": af.source,
+        "scenario_mode": scn.mode,
+    }
+    d = st.as_dict()
+    if out:
+        d = write_outputs(core, st, out, meta)
+    else:
+        d.update(meta)
+    if args.json:
+        print(json.dumps(d, indent=1))
+    return code if code != EXIT_OK else 0
+
+
+def main(argv=None) -> int:
+    p = argparse.ArgumentParser(prog="python -m fcsitl.plant", description=DESCRIPTION)
+    add_arguments(p)
+    args = p.parse_args(argv)
+    try:
+        return run(args)
+    except (FcsitlError, ValueError) as e:
+        print(f"fcsitl plant: error: {e}", file=sys.stderr)
+        return 2

@@ -1,0 +1,192 @@
+"""The simulator's functional core: one flight as a pure cycle machine (no sockets, no files).
+
+:class:`FlightCore` holds the plant model and everything drawn from the seed before the flight
+(gyro noise, turbulence, packet-loss draws). Per cycle ``k`` it builds the packets the
+simulator sends (``SET_ATTITUDE_TARGET`` when the setpoint changes or every
+:data:`SETPOINT_REFRESH_S`, then ``HIL_SENSOR`` and ``HIL_STATE_QUATERNION`` for ``time_usec`` of
+cycle ``k``), takes the controls that answer them, records the cycle and steps the physics.
+
+Time: cycle ``k`` is at ``time_usec = round(k * 1e6 / rate_hz)`` of simulation time; the controls
+answering it are held from ``t_k`` to ``t_{k+1}``.
+"""
+
+from __future__ import annotations
+
+import math
+import random
+
+import numpy as np
+
+from firmware_model.link import contract
+from firmware_model.link.contract import mavlink
+
+from ..sitl.scenario import Scenario, disturbance_table, n_cycles, setpoint_table
+from . import mavfast as mf
+from .model import PlantModel
+
+G = 9.80665  # standard gravity [m/s^2]
+SETPOINT_REFRESH_S = 0.5  #: re-send the setpoint this often [s of simulation time] even if unchanged
+
+ACC_BITS = mavlink.HIL_SENSOR_UPDATED_XACC | mavlink.HIL_SENSOR_UPDATED_YACC | mavlink.HIL_SENSOR_UPDATED_ZACC
+SENSOR_BITS = contract.HIL_SENSOR_GYRO_BITS | ACC_BITS | mavlink.HIL_SENSOR_UPDATED_TEMPERATURE
+
+RATE_MASK = contract.IGNORE_ATTITUDE | contract.IGNORE_THRUST | contract.IGNORE_YAW_RATE
+ATT_MASK = contract.IGNORE_ROLL_RATE | contract.IGNORE_PITCH_RATE | contract.IGNORE_YAW_RATE | contract.IGNORE_THRUST
+
+IR = contract.CONTROL_INDEX["roll"]
+IP = contract.CONTROL_INDEX["pitch"]
+
+#: columns of the recorded time series (one row per cycle), units in docs/sitl.md
+COLUMNS = (
+    "k", "t_s",
+    "sp_roll", "sp_pitch",  # setpoint: rate [rad/s] or attitude [rad], see mode
+    "rate_roll", "rate_pitch",  # true body rate x + d [rad/s]
+    "gyro_roll", "gyro_pitch",  # measured (bias + noise) [rad/s]
+    "roll", "pitch",  # attitude [rad]
+    "u_roll", "u_pitch",  # actuator command answering this cycle [normalized]
+    "defl_roll", "defl_pitch",  # servo deflection at t_k [normalized]
+    "d_roll", "d_pitch",  # output disturbance [rad/s]
+    "answered", "armed",
+)
+
+
+def seed_streams(seed: int) -> tuple[np.random.Generator, np.random.Generator, random.Random]:
+    """Independent generators for gyro noise, turbulence and injected loss, from one seed."""
+    ss = np.random.SeedSequence(int(seed))
+    a, b, c = ss.spawn(3)
+    return (
+        np.random.default_rng(a),
+        np.random.default_rng(b),
+        random.Random(int(c.generate_state(1, np.uint64)[0])),
+    )
+
+
+class FlightCore:
+    """Pure per-cycle logic of one flight.
+
+    Parameters
+    ----------
+    model : the plant (:func:`fcsitl.plant.model.build_plant`).
+    scenario : the :class:`~fcsitl.sitl.scenario.Scenario` flown.
+    rate_hz : loop rate [Hz].
+    seed : seeds noise, turbulence and loss draws.
+    loss : probability in [0, 1) that each sent bundle and each received answer is dropped.
+    """
+
+    def __init__(self, model: PlantModel, scenario: Scenario, rate_hz: float, seed: int = 0, loss: float = 0.0):
+        if not 0.0 <= loss < 1.0:
+            raise ValueError(f"loss must be in [0, 1), got {loss}")
+        self.model = model
+        self.scenario = scenario
+        self.rate_hz = float(rate_hz)
+        self.n = n_cycles(scenario, rate_hz)
+        noise_rng, turb_rng, self.loss_rng = seed_streams(seed)
+        self.loss = float(loss)
+        self.sp = setpoint_table(scenario, rate_hz).tolist()
+        self.dist = disturbance_table(scenario, rate_hz, turb_rng).tolist()
+        std = scenario.gyro_std_rad_s
+        self.noise = (noise_rng.standard_normal((self.n, 2)) * std).tolist() if std > 0 else None
+        self.bias = (scenario.gyro_bias_rad_s["roll"], scenario.gyro_bias_rad_s["pitch"])
+        self.attitude_mode = scenario.mode == "attitude"
+        self.framer = mf.Framer(contract.SIM_SYSID, contract.SIM_COMPID)
+        self.refresh = max(1, int(round(SETPOINT_REFRESH_S * rate_hz)))
+        self._last_sp = None
+        self.setpoint_on_hil = False  #: put SET_ATTITUDE_TARGET first in the cycle's HIL frames
+        self.rows: list[tuple] = []
+        self.u = (contract.SAFE_OUTPUT, contract.SAFE_OUTPUT)
+        self.armed = False
+
+    def time_usec(self, k: int) -> int:
+        return int(round(k * 1e6 / self.rate_hz))
+
+    # -- packets ---------------------------------------------------------------------------
+    def packets(self, k: int) -> tuple[tuple | None, list[bytes]]:
+        """``(setpoint, frames)`` of cycle ``k`` (sets the cycle's disturbance on the model first).
+
+        ``setpoint`` is ``(roll, pitch)`` when a ``SET_ATTITUDE_TARGET`` is due this cycle (the
+        setpoint changed, or :data:`SETPOINT_REFRESH_S` passed), else None; ``frames`` are the
+        cycle's ``HIL_SENSOR`` and ``HIL_STATE_QUATERNION``.
+        """
+        m = self.model
+        d = self.dist[k]
+        m.set_disturbance(d[0], d[1])
+        t_us = self.time_usec(k)
+        out = []
+        sp = self.sp[k]
+        due = None
+        if sp != self._last_sp or k % self.refresh == 0:
+            self._last_sp = sp
+            due = (sp[0], sp[1])
+            if self.setpoint_on_hil:
+                out.append(self.setpoint_frame(self.framer, t_us, due))
+        p, q = m.rates()
+        gp, gq = p + self.bias[0], q + self.bias[1]
+        if self.noise is not None:
+            nz = self.noise[k]
+            gp += nz[0]
+            gq += nz[1]
+        w, x, y, z = m.q
+        roll, pitch, _ = m.euler()
+        sth, cth = math.sin(pitch), math.cos(pitch)
+        ax, ay, az = G * sth, -G * cth * math.sin(roll), -G * cth * math.cos(roll)
+        fr = self.framer
+        out.append(fr.pack(mf.HIL_SENSOR, t_us, ax, ay, az, gp, gq, 0.0, 0.0, 0.0, 0.0,
+                           1013.25, 0.0, 0.0, 25.0, SENSOR_BITS, 0))
+        out.append(fr.pack(mf.HIL_STATE_QUATERNION, t_us, w, x, y, z, p, q, 0.0,
+                           0, 0, 0, 0, 0, 0, 0, 0, int(round(ax * 1000 / G)), int(round(ay * 1000 / G)),
+                           int(round(az * 1000 / G))))
+        self._cycle = (k, t_us, sp, p, q, gp, gq, roll, pitch, m.s[0][2], m.s[1][2], d[0], d[1])
+        return due, out
+
+    def setpoint_frame(self, framer: mf.Framer, t_us: int, sp) -> bytes:
+        """``SET_ATTITUDE_TARGET`` for setpoint ``sp = (roll, pitch)`` [rad/s or rad], stamped ``t_us``."""
+        ts, tc = contract.FIRMWARE_SYSID, contract.FIRMWARE_COMPID
+        if self.attitude_mode:
+            qw, qx, qy, qz = contract.quaternion_from_euler(sp[0], sp[1], 0.0)
+            vals = (t_us // 1000, qw, qx, qy, qz, 0.0, 0.0, 0.0, 0.0, ts, tc, ATT_MASK)
+        else:
+            vals = (t_us // 1000, 1.0, 0.0, 0.0, 0.0, sp[0], sp[1], 0.0, 0.0, ts, tc, RATE_MASK)
+        return framer.pack(mf.SET_ATTITUDE_TARGET, *vals)
+
+    # -- answers ---------------------------------------------------------------------------
+    @staticmethod
+    def decode_controls(payload: bytes) -> tuple[int, float, float, int, int]:
+        """(time_usec, u_roll, u_pitch, mode, flags) of a HIL_ACTUATOR_CONTROLS payload."""
+        v = mf.unpack(mf.HIL_ACTUATOR_CONTROLS, payload)
+        # wire order: time_usec, flags, controls[16], mode
+        return v[0], v[2 + IR], v[2 + IP], v[18], v[1]
+
+    def finish_cycle(self, answered: bool, u_roll: float, u_pitch: float, armed: bool) -> None:
+        """Record cycle ``k`` with the controls applied and step the physics one period."""
+        if not (math.isfinite(u_roll) and math.isfinite(u_pitch)):
+            u_roll = u_pitch = contract.SAFE_OUTPUT
+        self.u = (u_roll, u_pitch)
+        self.armed = armed
+        k, t_us, sp, p, q, gp, gq, roll, pitch, dr, dp, d0, d1 = self._cycle
+        self.rows.append((k, t_us * 1e-6, sp[0], sp[1], p, q, gp, gq, roll, pitch,
+                          u_roll, u_pitch, dr, dp, d0, d1, int(answered), int(armed)))
+        self.model.step(u_roll, u_pitch)
+
+    def drop(self) -> bool:
+        """One loss draw (only when loss injection is on, so the stream is the same otherwise)."""
+        return self.loss > 0.0 and self.loss_rng.random() < self.loss
+
+    def array(self) -> np.ndarray:
+        """The recorded time series, shape (cycles, len(COLUMNS))."""
+        return np.array(self.rows, dtype=float).reshape(-1, len(COLUMNS))
+
+
+def write_csv(path, rows: np.ndarray, columns=COLUMNS) -> None:
+    """Write the time series; floats with ``repr`` (round-trips exactly), counters as integers."""
+    ints = {i for i, c in enumerate(columns) if c in ("k", "answered", "armed")}
+    with open(path, "w") as f:
+        f.write(",".join(columns) + "\n")
+        for r in rows.tolist():
+            f.write(",".join(str(int(v)) if i in ints else repr(v) for i, v in enumerate(r)) + "\n")
+
+
+def read_csv(path) -> tuple[list[str], np.ndarray]:
+    with open(path) as f:
+        cols = f.readline().strip().split(",")
+    data = np.loadtxt(path, delimiter=",", skiprows=1, ndmin=2)
+    return cols, data

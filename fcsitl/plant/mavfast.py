@@ -1,0 +1,146 @@
+"""Fast MAVLink 2 framing for the simulator's hot path (pure; no sockets).
+
+pymavlink's message classes give each message's wire layout (``unpacker.format``, field order,
+``crc_extra``); this module only frames and unframes with :mod:`struct`, so one lockstep cycle
+costs a few microseconds instead of pymavlink's generic ``send`` / ``recv_match``. Frames are
+byte-identical to pymavlink's own ``pack`` (tested), including MAVLink 2 payload truncation.
+"""
+
+from __future__ import annotations
+
+import struct
+
+from firmware_model.link import contract
+from firmware_model.link.contract import mavlink
+from pymavlink.generator.mavcrc import x25crc
+
+STX2 = 0xFD
+STX1 = 0xFE
+HEADER2 = struct.Struct("<BBBBBBBHB")  # stx len incompat compat seq sys comp msgid(lo16) msgid(hi8)
+SIGNED = 0x01
+SIGNATURE_LEN = 13
+
+
+def _crc(buf: bytes, extra: int) -> int:
+    c = x25crc(buf)
+    c.accumulate(bytes((extra,)))
+    return c.crc
+
+
+class MessageLayout:
+    """Wire layout of one message type, from pymavlink's generated class."""
+
+    __slots__ = ("cls", "id", "crc_extra", "struct", "size", "fields", "lengths")
+
+    def __init__(self, cls):
+        self.cls = cls
+        self.id = cls.id
+        self.crc_extra = cls.crc_extra
+        self.struct = struct.Struct(cls.unpacker.format)
+        self.size = self.struct.size
+        self.fields = cls.ordered_fieldnames  # wire order
+        self.lengths = dict(zip(cls.fieldnames, cls.lengths))
+
+
+LAYOUTS = {
+    cls.id: MessageLayout(cls)
+    for cls in (
+        mavlink.MAVLink_hil_sensor_message,
+        mavlink.MAVLink_hil_state_quaternion_message,
+        mavlink.MAVLink_hil_actuator_controls_message,
+        mavlink.MAVLink_set_attitude_target_message,
+        mavlink.MAVLink_heartbeat_message,
+    )
+}
+HIL_SENSOR = LAYOUTS[mavlink.MAVLINK_MSG_ID_HIL_SENSOR]
+HIL_STATE_QUATERNION = LAYOUTS[mavlink.MAVLINK_MSG_ID_HIL_STATE_QUATERNION]
+HIL_ACTUATOR_CONTROLS = LAYOUTS[mavlink.MAVLINK_MSG_ID_HIL_ACTUATOR_CONTROLS]
+SET_ATTITUDE_TARGET = LAYOUTS[mavlink.MAVLINK_MSG_ID_SET_ATTITUDE_TARGET]
+HEARTBEAT = LAYOUTS[mavlink.MAVLINK_MSG_ID_HEARTBEAT]
+
+
+class Framer:
+    """Frames payloads as MAVLink 2 packets from one (sysid, compid), counting ``seq``."""
+
+    def __init__(self, sysid: int = contract.SIM_SYSID, compid: int = contract.SIM_COMPID):
+        self.sysid = sysid
+        self.compid = compid
+        self.seq = 0
+
+    def frame(self, layout: MessageLayout, payload: bytes) -> bytes:
+        """One packet for an already packed (untruncated) payload."""
+        n = len(payload)
+        while n > 1 and payload[n - 1] == 0:  # MAVLink 2 trailing-zero truncation
+            n -= 1
+        if n != len(payload):
+            payload = payload[:n]
+        mid = layout.id
+        hdr = HEADER2.pack(STX2, n, 0, 0, self.seq, self.sysid, self.compid, mid & 0xFFFF, mid >> 16)
+        self.seq = (self.seq + 1) & 0xFF
+        body = hdr + payload
+        c = x25crc(body[1:])
+        c.accumulate(bytes((layout.crc_extra,)))
+        return body + struct.pack("<H", c.crc)
+
+    def pack(self, layout: MessageLayout, *values) -> bytes:
+        """Pack field values in wire order (arrays flattened) and frame them."""
+        return self.frame(layout, layout.struct.pack(*values))
+
+
+def frames(data: bytes):
+    """Split a datagram into MAVLink frames.
+
+    Yields
+    ------
+    (msgid, sysid, compid, payload, raw)
+        ``payload`` is the (possibly truncated) payload and ``raw`` the whole frame; frames
+        with a bad CRC or of an unknown layout (MAVLink 1, ids not in :data:`LAYOUTS`) are
+        yielded with ``payload=None`` so the caller can hand ``raw`` to pymavlink.
+    """
+    i, n = 0, len(data)
+    while i < n:
+        b = data[i]
+        if b == STX2:
+            if i + 10 > n:
+                yield (-1, 0, 0, None, data[i:])
+                return
+            plen = data[i + 1]
+            incompat = data[i + 2]
+            end = i + 12 + plen + (SIGNATURE_LEN if incompat & SIGNED else 0)
+            if end > n:
+                yield (-1, 0, 0, None, data[i:])
+                return
+            raw = data[i:end]
+            msgid = data[i + 7] | (data[i + 8] << 8) | (data[i + 9] << 16)
+            lay = LAYOUTS.get(msgid)
+            payload = None
+            if lay is not None:
+                crc_end = i + 10 + plen
+                (crc,) = struct.unpack_from("<H", data, crc_end)
+                if _crc(data[i + 1:crc_end], lay.crc_extra) == crc:
+                    payload = data[i + 10:crc_end]
+            yield (msgid, data[i + 5], data[i + 6], payload, raw)
+            i = end
+        elif b == STX1:
+            if i + 8 > n:
+                yield (-1, 0, 0, None, data[i:])
+                return
+            end = i + 8 + data[i + 1]
+            yield (data[i + 5], data[i + 3], data[i + 4], None, data[i:end])
+            i = end
+        else:
+            # garbage: resynchronize on the next start byte
+            j = i + 1
+            while j < n and data[j] not in (STX1, STX2):
+                j += 1
+            yield (-1, 0, 0, None, data[i:j])
+            i = j
+
+
+def unpack(layout: MessageLayout, payload: bytes) -> tuple:
+    """Unpack a (possibly truncated) payload into wire-order values."""
+    if len(payload) < layout.size:
+        payload = payload + bytes(layout.size - len(payload))
+    elif len(payload) > layout.size:
+        payload = payload[: layout.size]
+    return layout.struct.unpack(payload)

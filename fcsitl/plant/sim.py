@@ -1,0 +1,526 @@
+"""The simulator process's thin shell: one UDP socket to the firmware's HIL port.
+
+Lockstep (default): the simulator owns time. Per cycle it sends the cycle's frames, waits for the
+``HIL_ACTUATOR_CONTROLS`` whose ``time_usec`` echoes the cycle, and steps. If no answer comes
+within ``timeout_s`` it re-sends the same bytes (the firmware answers a repeated ``time_usec``
+without running its controller again), up to ``max_resends`` times, and then steps on with the
+last controls. Every event is counted; after ``dead_after`` cycles in a row without an answer
+the flight is aborted (the firmware is gone): the simulator never deadlocks.
+
+Real time (``lockstep=False``): the simulator steps on the wall clock at the loop rate, sends
+each cycle's frames and applies the latest controls received.
+
+All traffic is written to a .tlog (8-byte big-endian µs timestamp, then the raw packet). In
+lockstep the timestamp is simulation time (so two runs with one seed give the same file), in real
+time the wall clock.
+"""
+
+from __future__ import annotations
+
+import json
+import math
+import os
+import select
+import socket
+import struct
+import sys
+import time
+from dataclasses import dataclass, field
+
+from firmware_model.link import contract
+from firmware_model.link.contract import mavlink
+
+from . import mavfast as mf
+from .core import FlightCore, write_csv
+
+TLOG_TS = struct.Struct(">Q")
+ACT_ID = mf.HIL_ACTUATOR_CONTROLS.id
+
+#: exit codes of the simulator process
+EXIT_OK = 0
+EXIT_USAGE = 2
+EXIT_NO_FIRMWARE = 3  # the firmware never answered
+EXIT_FIRMWARE_LOST = 4  # the firmware stopped answering mid-flight
+EXIT_ARM_TIMEOUT = 5  # waited for arming in vain
+
+
+@dataclass
+class LinkConfig:
+    """How the simulator talks to the firmware (times are wall-clock seconds)."""
+
+    firmware: tuple[str, int] = (contract.HOST, contract.HIL_PORT)
+    bind: tuple[str, int] = (contract.HOST, 0)
+    lockstep: bool = True
+    timeout_s: float = 0.02  #: wait for an answer before re-sending
+    max_resends: int = 3  #: re-sends per cycle before stepping on with the last controls
+    dead_after: int = 50  #: consecutive unanswered cycles that end the flight
+    connect_timeout_s: float = 10.0  #: wait this long for the very first answer
+    wait_arm_s: float = 0.0  #: > 0: hold at t = 0 until the firmware reports armed (at most this long)
+    bundle: bool = False  #: send a cycle's frames in one datagram
+    progress: bool = False  #: progress lines on stderr
+    firmware_gcs: tuple[str, int] | None = None  #: the firmware's GCS address (setpoints, arm polling)
+    setpoint_link: str = "gcs"  #: "gcs": SET_ATTITUDE_TARGET to firmware_gcs with a barrier; "hil": in the HIL bundle
+
+
+@dataclass
+class LinkStats:
+    cycles: int = 0
+    answered: int = 0
+    bundles_sent: int = 0
+    resends: int = 0
+    timeouts: int = 0
+    stepped_on: int = 0  #: cycles stepped with the previous controls (no answer at all)
+    lost_out: int = 0  #: injected drops of outgoing bundles
+    lost_in: int = 0  #: injected drops of received answers
+    stale: int = 0  #: answers for another cycle (late answers to a re-send), discarded
+    bad_frames: int = 0  #: garbage or bad CRC on the link
+    other_msgs: int = 0  #: frames other than HIL_ACTUATOR_CONTROLS (heartbeats, ...)
+    not_lockstep: int = 0  #: answers without the lockstep flag while in lockstep
+    disarmed_in_flight: int = 0  #: answers reporting disarmed after the flight started armed
+    max_unanswered_run: int = 0
+    wall_s: float = 0.0
+    sim_s: float = 0.0
+    arm_wait_s: float = 0.0
+    setpoints_sent: int = 0
+    hold_keepalives: int = 0  #: cycle-0 re-sends while waiting for arming (keep the link healthy)
+    aborted: str = ""
+    extra: dict = field(default_factory=dict)
+
+    def as_dict(self) -> dict:
+        d = dict(self.__dict__)
+        d.update(d.pop("extra"))
+        d["speed_factor"] = self.sim_s / self.wall_s if self.wall_s > 0 else 0.0
+        d["lost_packets"] = self.lost_out + self.lost_in
+        return d
+
+
+class GcsSide:
+    """The simulator's own ground-station socket to the firmware's GCS port.
+
+    Used for the scenario setpoints while the firmware takes ``SET_ATTITUDE_TARGET`` only from
+    ground stations: the setpoint goes in one datagram with a ``PARAM_REQUEST_READ`` (index 0),
+    and the simulator waits for the ``PARAM_VALUE`` answer before it sends the cycle's
+    ``HIL_SENSOR`` - the firmware handles a datagram's messages in order, so the setpoint is in
+    place for exactly that cycle (deterministic in lockstep).
+    """
+
+    def __init__(self, addr: tuple[str, int], bind_host: str = contract.HOST):
+        self.addr = addr
+        self.sock = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
+        self.sock.bind((bind_host, 0))
+        self.sock.connect(addr)
+        self.framer = mf.Framer(contract.GCS_SYSID, contract.SIM_COMPID)
+        self.mav = mavlink.MAVLink(None, srcSystem=contract.GCS_SYSID, srcComponent=contract.SIM_COMPID)
+        self.mav.robust_parsing = True
+        self.parser = mavlink.MAVLink(None)
+        self.parser.robust_parsing = True
+
+    def close(self) -> None:
+        self.sock.close()
+
+    def _send(self, data: bytes) -> None:
+        try:
+            self.sock.send(data)
+        except ConnectionRefusedError:
+            pass
+
+    def _wait(self, pred, timeout: float):
+        deadline = time.perf_counter() + timeout
+        while True:
+            rem = deadline - time.perf_counter()
+            if rem <= 0:
+                return None
+            r, _, _ = select.select((self.sock,), (), (), rem)
+            if not r:
+                return None
+            try:
+                data = self.sock.recv(65536)
+            except ConnectionRefusedError:
+                continue
+            for m in self.parser.parse_buffer(data) or ():
+                if pred(m):
+                    return m
+
+    def barrier_request(self) -> bytes:
+        msg = self.mav.param_request_read_encode(contract.FIRMWARE_SYSID, contract.FIRMWARE_COMPID, b"", 0)
+        return msg.pack(self.mav)
+
+    def send_setpoint(self, frame: bytes, tries: int = 10, timeout: float = 0.2) -> bool:
+        """Send a setpoint frame and wait until the firmware has handled it."""
+        req = self.barrier_request()
+        for _ in range(tries):
+            self._send(frame + req)
+            if self._wait(lambda m: m.get_type() == "PARAM_VALUE" and m.param_index == 0, timeout) is not None:
+                return True
+        return False
+
+    def armed(self, timeout: float = 0.05) -> bool | None:
+        """Ask for a HEARTBEAT (MAV_CMD_REQUEST_MESSAGE); its armed flag, or None without answer."""
+        msg = self.mav.command_long_encode(contract.FIRMWARE_SYSID, contract.FIRMWARE_COMPID,
+                                           mavlink.MAV_CMD_REQUEST_MESSAGE, 0,
+                                           mavlink.MAVLINK_MSG_ID_HEARTBEAT, 0, 0, 0, 0, 0, 0)
+        self._send(msg.pack(self.mav))
+        hb = self._wait(lambda m: m.get_type() == "HEARTBEAT" and m.get_srcSystem() == contract.FIRMWARE_SYSID,
+                        timeout)
+        if hb is None:
+            return None
+        return bool(hb.base_mode & contract.MODE_ARMED)
+
+
+class Simulator:
+    """Runs one flight of a :class:`FlightCore` against the firmware."""
+
+    def __init__(self, core: FlightCore, cfg: LinkConfig, tlog_path=None, log=sys.stderr, on_hold=None):
+        if cfg.setpoint_link not in ("gcs", "hil"):
+            raise ValueError(f"setpoint_link must be 'gcs' or 'hil', got {cfg.setpoint_link!r}")
+        if cfg.setpoint_link == "gcs" and cfg.firmware_gcs is None:
+            raise ValueError("setpoints over the GCS link need the firmware's GCS address")
+        self.core = core
+        self.cfg = cfg
+        self.stats = LinkStats()
+        self.log = log
+        self.on_hold = on_hold
+        core.setpoint_on_hil = cfg.setpoint_link == "hil"
+        self.sock = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
+        self.sock.setsockopt(socket.SOL_SOCKET, socket.SO_RCVBUF, 1 << 20)
+        self.sock.bind(cfg.bind)
+        self.sock.connect(cfg.firmware)  # only the firmware's datagrams are received
+        self.address = self.sock.getsockname()
+        self.gcs = GcsSide(cfg.firmware_gcs, cfg.bind[0]) if cfg.firmware_gcs else None
+        self._tlog = open(tlog_path, "wb") if tlog_path else None
+        self._ts = 0
+        self._rxbuf = bytearray(65536)
+
+    def close(self) -> None:
+        try:
+            self.sock.close()
+            if self.gcs:
+                self.gcs.close()
+        finally:
+            if self._tlog:
+                self._tlog.close()
+                self._tlog = None
+
+    # -- I/O helpers ---------------------------------------------------------------------
+    def _log_frames(self, frames) -> None:
+        if self._tlog is not None:
+            ts = TLOG_TS.pack(self._ts)
+            w = self._tlog.write
+            for f in frames:
+                w(ts)
+                w(f)
+
+    def _send(self, frames: list[bytes]) -> None:
+        """Send one cycle's frames (or drop them all, by injected loss)."""
+        self.stats.bundles_sent += 1
+        if self.core.drop():
+            self.stats.lost_out += 1
+            return
+        try:
+            if self.cfg.bundle:
+                self.sock.send(b"".join(frames))
+            else:
+                for f in frames:
+                    self.sock.send(f)
+        except ConnectionRefusedError:
+            pass  # nobody listening (yet / any more): like a lost packet; the timeout handles it
+        self._log_frames(frames)
+
+    def _recv_answer(self, t_us: int, deadline: float):
+        """Wait until ``deadline`` (perf_counter) for the answer to ``t_us``; None on timeout."""
+        sock = self.sock
+        st = self.stats
+        while True:
+            remaining = deadline - time.perf_counter()
+            if remaining <= 0:
+                return None
+            r, _, _ = select.select((sock,), (), (), remaining)
+            if not r:
+                return None
+            try:
+                n = sock.recv_into(self._rxbuf)
+            except ConnectionRefusedError:
+                continue  # ICMP port unreachable from an earlier send
+            data = bytes(self._rxbuf[:n])
+            got = None
+            logged = []
+            for msgid, _sys, _comp, payload, raw in mf.frames(data):
+                if msgid == ACT_ID and payload is not None:
+                    if self.core.drop():
+                        st.lost_in += 1
+                        continue
+                    logged.append(raw)
+                    ans = FlightCore.decode_controls(payload)
+                    if ans[0] == t_us:
+                        got = ans
+                    else:
+                        st.stale += 1
+                elif msgid < 0 or (payload is None and msgid in mf.LAYOUTS):
+                    st.bad_frames += 1  # garbage, truncated, or a bad CRC
+                else:
+                    st.other_msgs += 1
+                    logged.append(raw)
+            self._log_frames(logged)
+            if got is not None:
+                return got
+
+    def _progress(self, k: int, t0: float, last: list) -> None:
+        now = time.perf_counter()
+        if now - last[0] < 0.5:
+            return
+        last[0] = now
+        c = self.core
+        sim = k / c.rate_hz
+        wall = now - t0
+        print(
+            f"plant: t = {sim:6.2f} / {c.n / c.rate_hz:.2f} s sim, {sim / wall if wall > 0 else 0:5.1f}x real time, "
+            f"resends {self.stats.resends}, lost {self.stats.lost_out + self.stats.lost_in}",
+            file=self.log,
+            flush=True,
+        )
+
+    # -- flights -------------------------------------------------------------------------
+    def run(self) -> int:
+        """Fly the scenario. Returns an exit code (:data:`EXIT_OK` on a complete flight)."""
+        try:
+            if self.cfg.lockstep:
+                return self._run_lockstep()
+            return self._run_realtime()
+        finally:
+            if self._tlog:
+                self._tlog.flush()
+
+    def _frames(self, k: int) -> list[bytes] | None:
+        """Cycle ``k``'s HIL frames, after delivering a due setpoint over the GCS link.
+
+        None when the firmware did not confirm the setpoint (the flight must end)."""
+        sp, frames = self.core.packets(k)
+        if sp is not None:
+            self.stats.setpoints_sent += 1
+            if self.gcs is not None and self.cfg.setpoint_link == "gcs":
+                f = self.core.setpoint_frame(self.gcs.framer, self.core.time_usec(k), sp)
+                self._log_frames((f,))
+                if not self.gcs.send_setpoint(f):
+                    return None
+        return frames
+
+    def _wait_armed(self, frames, t_us, ans):
+        """Hold at t = 0 until the firmware is armed; the latest answer, or None on time-out."""
+        cfg, st = self.cfg, self.stats
+        t_arm = time.perf_counter()
+        give_up = t_arm + cfg.wait_arm_s
+        last_hil = t_arm
+        if self.on_hold:
+            self.on_hold()
+        while not (ans[3] & contract.MODE_ARMED):
+            now = time.perf_counter()
+            if now > give_up:
+                return None
+            if self.gcs is not None:
+                if self.gcs.armed(0.02):
+                    break
+                if time.perf_counter() - last_hil < 0.25:
+                    continue
+            # keep the HIL link healthy (the firmware's link-loss timeout is wall clock)
+            st.hold_keepalives += 1
+            last_hil = time.perf_counter()
+            self._send(frames)
+            ans = self._recv_answer(t_us, time.perf_counter() + 0.05) or ans
+        st.arm_wait_s = time.perf_counter() - t_arm
+        return ans
+
+    def _abort(self, k: int, t_start: float, why: str, code: int) -> int:
+        st = self.stats
+        st.cycles = k
+        st.sim_s = k / self.core.rate_hz
+        st.wall_s = time.perf_counter() - t_start
+        st.aborted = why
+        return code
+
+    def _run_lockstep(self) -> int:
+        core, cfg, st = self.core, self.cfg, self.stats
+        timeout = cfg.timeout_s
+        unanswered = 0
+        u_roll, u_pitch = core.u
+        armed = False
+        armed_once = False
+        t_start = time.perf_counter()
+        last = [t_start]
+        for k in range(core.n):
+            t_us = core.time_usec(k)
+            self._ts = t_us
+            frames = self._frames(k)
+            if frames is None:
+                return self._abort(k, t_start, f"the firmware did not confirm the setpoint at t = {k / core.rate_hz:.3f} s",
+                                   EXIT_FIRMWARE_LOST)
+            ans = None
+            if k == 0:
+                # first contact: keep re-sending until the firmware answers at all
+                give_up = time.perf_counter() + cfg.connect_timeout_s
+                while ans is None and time.perf_counter() < give_up:
+                    self._send(frames)
+                    ans = self._recv_answer(t_us, time.perf_counter() + max(timeout, 0.05))
+                if ans is None:
+                    return self._abort(0, t_start, f"the firmware at {cfg.firmware[0]}:{cfg.firmware[1]} never answered",
+                                       EXIT_NO_FIRMWARE)
+                if cfg.wait_arm_s > 0:
+                    ans = self._wait_armed(frames, t_us, ans)
+                    if ans is None:
+                        return self._abort(0, t_start, f"the firmware was not armed within {cfg.wait_arm_s:g} s",
+                                           EXIT_ARM_TIMEOUT)
+                    t_start = time.perf_counter()
+            else:
+                self._send(frames)
+                ans = self._recv_answer(t_us, time.perf_counter() + timeout)
+                tries = 0
+                while ans is None and tries < cfg.max_resends:
+                    st.timeouts += 1
+                    st.resends += 1
+                    tries += 1
+                    self._send(frames)
+                    ans = self._recv_answer(t_us, time.perf_counter() + timeout)
+            if ans is None:
+                st.timeouts += 1
+                st.stepped_on += 1
+                unanswered += 1
+                st.max_unanswered_run = max(st.max_unanswered_run, unanswered)
+                if unanswered >= cfg.dead_after:
+                    return self._abort(k, t_start, f"the firmware stopped answering at t = {k / core.rate_hz:.3f} s",
+                                       EXIT_FIRMWARE_LOST)
+                core.finish_cycle(False, u_roll, u_pitch, armed)
+            else:
+                unanswered = 0
+                st.answered += 1
+                _, u_roll, u_pitch, mode, flags = ans
+                armed = bool(mode & contract.MODE_ARMED)
+                if not flags & contract.FLAG_LOCKSTEP:
+                    st.not_lockstep += 1
+                if armed:
+                    armed_once = True
+                elif armed_once:
+                    st.disarmed_in_flight += 1
+                core.finish_cycle(True, u_roll, u_pitch, armed)
+            if cfg.progress:
+                self._progress(k, t_start, last)
+        st.cycles = core.n
+        st.sim_s = core.n / core.rate_hz
+        st.wall_s = time.perf_counter() - t_start
+        return EXIT_OK
+
+    def _run_realtime(self) -> int:
+        core, cfg, st = self.core, self.cfg, self.stats
+        dt = 1.0 / core.rate_hz
+        sock = self.sock
+        sock.setblocking(False)
+        u_roll, u_pitch = core.u
+        armed = False
+        fresh = False
+        last_rx = None
+        if cfg.wait_arm_s > 0:
+            frames = self._frames(0)
+            if frames is None:
+                return self._abort(0, time.perf_counter(), "the firmware did not confirm the setpoint", EXIT_FIRMWARE_LOST)
+            t_arm = time.perf_counter()
+            if self.on_hold:
+                self.on_hold()
+            while True:
+                if time.perf_counter() - t_arm > cfg.wait_arm_s:
+                    return self._abort(0, t_arm, f"the firmware was not armed within {cfg.wait_arm_s:g} s",
+                                       EXIT_ARM_TIMEOUT)
+                self._ts = int(time.time() * 1e6)
+                self._send(frames)
+                st.hold_keepalives += 1
+                select.select((sock,), (), (), dt)
+                ans = self._drain()
+                if ans is not None and ans[3] & contract.MODE_ARMED:
+                    break
+            st.arm_wait_s = time.perf_counter() - t_arm
+        t_start = time.perf_counter()
+        last = [t_start]
+        for k in range(core.n):
+            deadline = t_start + k * dt
+            while True:
+                now = time.perf_counter()
+                if now >= deadline:
+                    break
+                r, _, _ = select.select((sock,), (), (), deadline - now)
+                if r:
+                    ans = self._drain()
+                    if ans is not None:
+                        _, u_roll, u_pitch, mode, _ = ans
+                        armed = bool(mode & contract.MODE_ARMED)
+                        fresh = True
+                        last_rx = time.perf_counter()
+            ans = self._drain()
+            if ans is not None:
+                _, u_roll, u_pitch, mode, _ = ans
+                armed = bool(mode & contract.MODE_ARMED)
+                fresh = True
+                last_rx = time.perf_counter()
+            self._ts = int(time.time() * 1e6)
+            frames = self._frames(k)
+            if frames is None:
+                return self._abort(k, t_start, "the firmware did not confirm the setpoint", EXIT_FIRMWARE_LOST)
+            self._send(frames)
+            if fresh:
+                st.answered += 1
+            else:
+                st.stepped_on += 1
+            core.finish_cycle(fresh, u_roll, u_pitch, armed)
+            fresh = False
+            if last_rx is None and time.perf_counter() - t_start > cfg.connect_timeout_s:
+                st.aborted = "the firmware never sent controls"
+                st.cycles = k + 1
+                return EXIT_NO_FIRMWARE
+            if last_rx is not None and time.perf_counter() - last_rx > cfg.dead_after * dt + 1.0:
+                st.aborted = f"the firmware stopped sending controls at t = {k * dt:.3f} s"
+                st.cycles = k + 1
+                st.sim_s = (k + 1) * dt
+                st.wall_s = time.perf_counter() - t_start
+                return EXIT_FIRMWARE_LOST
+            if cfg.progress:
+                self._progress(k, t_start, last)
+        st.cycles = core.n
+        st.sim_s = core.n / core.rate_hz
+        st.wall_s = time.perf_counter() - t_start
+        return EXIT_OK
+
+    def _drain(self):
+        """Read every pending datagram; the newest controls or None."""
+        got = None
+        self._ts = int(time.time() * 1e6)
+        while True:
+            try:
+                n = self.sock.recv_into(self._rxbuf)
+            except (BlockingIOError, InterruptedError):
+                return got
+            except ConnectionRefusedError:
+                continue
+            logged = []
+            for msgid, _s, _c, payload, raw in mf.frames(bytes(self._rxbuf[:n])):
+                if msgid == ACT_ID and payload is not None:
+                    if self.core.drop():
+                        self.stats.lost_in += 1
+                        continue
+                    got = FlightCore.decode_controls(payload)
+                    logged.append(raw)
+                elif payload is None and (msgid < 0 or msgid in mf.LAYOUTS):
+                    self.stats.bad_frames += 1
+                else:
+                    self.stats.other_msgs += 1
+                    logged.append(raw)
+            self._log_frames(logged)
+
+
+def write_outputs(core: FlightCore, stats: LinkStats, out_dir, meta: dict) -> dict:
+    """Write ``plant.csv`` and ``plant_stats.json`` into ``out_dir``; return the stats dict."""
+    os.makedirs(out_dir, exist_ok=True)
+    write_csv(os.path.join(out_dir, "plant.csv"), core.array())
+    d = stats.as_dict()
+    d.update(meta)
+    d["limited_segments"] = core.model.limited_segments
+    tmp = os.path.join(out_dir, "plant_stats.json.tmp")
+    with open(tmp, "w") as f:
+        json.dump(d, f, indent=1, default=lambda o: None if isinstance(o, float) and not math.isfinite(o) else str(o))
+    os.replace(tmp, os.path.join(out_dir, "plant_stats.json"))
+    return d

@@ -1,0 +1,353 @@
+"""Flight scenarios as data: setpoint steps and doublets, disturbances, perturbations, noise.
+
+A scenario is a TOML file (shipped: ``fcsitl/data/scenario_default.toml``)::
+
+    [scenario]
+    name = "thesis"
+    duration_s = 8.0
+    mode = "rate"                 # setpoints are body rates ("rate") or angles ("attitude")
+
+    [noise]
+    gyro_std_rad_s = 0.0          # white gyro noise, standard deviation per sample [rad/s]
+    gyro_bias_rad_s = 0.0         # constant gyro bias [rad/s]; a number or {pitch=.., roll=..}
+
+    [plant]
+    servo = "first_order"         # or "ideal" (deflection = command, no lag, no slew limit)
+    delay_s = 0.0                 # transport delay of the actuator command [s]
+    substeps = 8                  # internal integration steps per loop period when limits act
+
+    [plant.pitch]                 # optional per-axis perturbation: either
+    delta = [0.0, 0.0, 0.0]       #   (dm, dc, dk) of the LFT, or
+    # wn_pct = 30.0               #   natural frequency / damping moved by percent
+    # zeta_pct = -25.0
+
+    [[events]]
+    time_s = 0.5
+    axis = "pitch"                # "pitch", "roll" or "both"
+    kind = "step"                 # step | doublet | disturbance_step | gust | turbulence
+    amplitude = 0.2               # rad/s (rate mode) or rad (attitude mode)
+    unit = "rad/s"                # optional: rad/s, deg/s, rad, deg
+
+Setpoint events add up (a step holds its amplitude from ``time_s`` on; a doublet is
+``+amplitude`` for ``width_s`` then ``-amplitude`` for ``width_s``). Disturbance events add
+up into the output disturbance ``d`` of each axis, which adds to the body rate: ``y = x + d``
+as in the generalized plant of the thesis (3.7). ``gust`` is a 1-cosine pulse of ``duration_s``;
+``turbulence`` is white noise through a first-order filter of ``bandwidth_rad_s`` with standard
+deviation ``amplitude`` over ``duration_s`` (seeded).
+
+Everything here is pure: :func:`parse_scenario` validates a dict and every error names its key;
+:func:`setpoint_table` / :func:`disturbance_table` sample the scenario on the loop's time grid.
+"""
+
+from __future__ import annotations
+
+import math
+import tomllib
+from dataclasses import dataclass, field
+from importlib import resources
+from pathlib import Path
+
+import numpy as np
+
+from ..errors import FcsitlError
+
+AXES = ("pitch", "roll")
+SETPOINT_KINDS = ("step", "doublet")
+DISTURBANCE_KINDS = ("disturbance_step", "gust", "turbulence")
+KINDS = SETPOINT_KINDS + DISTURBANCE_KINDS
+SERVO_MODELS = ("first_order", "ideal")
+MODES = ("rate", "attitude")
+SHIPPED = {"default": "scenario_default.toml"}
+
+_UNITS = {"rad/s": 1.0, "deg/s": math.pi / 180.0, "rad": 1.0, "deg": math.pi / 180.0}
+
+
+class ScenarioError(FcsitlError):
+    """The scenario file is malformed; the message names the key."""
+
+
+@dataclass(frozen=True)
+class Event:
+    """One scenario event (SI units: rad, rad/s, s)."""
+
+    time_s: float
+    axis: str  # "pitch" or "roll" (``both`` is expanded at parse time)
+    kind: str
+    amplitude: float
+    width_s: float = 0.0  # doublet half-width
+    duration_s: float = 0.0  # gust / turbulence length
+    bandwidth_rad_s: float = 0.0  # turbulence filter bandwidth
+
+
+@dataclass(frozen=True)
+class AxisPerturbation:
+    delta: tuple[float, float, float] | None = None
+    wn_pct: float = 0.0
+    zeta_pct: float = 0.0
+
+
+@dataclass(frozen=True)
+class Scenario:
+    name: str
+    description: str
+    duration_s: float
+    mode: str
+    events: tuple[Event, ...]
+    gyro_std_rad_s: float = 0.0
+    gyro_bias_rad_s: dict = field(default_factory=lambda: {"pitch": 0.0, "roll": 0.0})
+    servo: str = "first_order"
+    delay_s: float = 0.0
+    substeps: int = 8
+    perturbation: dict = field(default_factory=lambda: {a: AxisPerturbation() for a in AXES})
+    source: str = ""
+
+    def setpoint_events(self, axis: str) -> list[Event]:
+        return [e for e in self.events if e.axis == axis and e.kind in SETPOINT_KINDS]
+
+    def disturbance_events(self, axis: str) -> list[Event]:
+        return [e for e in self.events if e.axis == axis and e.kind in DISTURBANCE_KINDS]
+
+
+def _num(tbl: dict, key: str, where: str, *, default=None, positive=False, nonneg=False) -> float:
+    if key not in tbl:
+        if default is None:
+            raise ScenarioError(f"missing key '{where}{key}'")
+        return float(default)
+    v = tbl[key]
+    if isinstance(v, bool) or not isinstance(v, (int, float)) or not math.isfinite(v):
+        raise ScenarioError(f"'{where}{key}' must be a finite number, got {v!r}")
+    if positive and v <= 0:
+        raise ScenarioError(f"'{where}{key}' must be > 0, got {v!r}")
+    if nonneg and v < 0:
+        raise ScenarioError(f"'{where}{key}' must be >= 0, got {v!r}")
+    return float(v)
+
+
+def _table(data: dict, key: str, where: str = "") -> dict:
+    v = data.get(key, {})
+    if not isinstance(v, dict):
+        raise ScenarioError(f"'{where}{key}' must be a table")
+    return v
+
+
+def _check_keys(tbl: dict, allowed: set, where: str) -> None:
+    for k in tbl:
+        if k not in allowed:
+            raise ScenarioError(f"unknown key '{where}{k}' (allowed: {', '.join(sorted(allowed))})")
+
+
+def parse_scenario(data: dict, source: str = "<dict>") -> Scenario:
+    """Validate a parsed scenario table.
+
+    Raises
+    ------
+    ScenarioError
+        Naming the key that is missing, unknown, of the wrong type or out of range.
+    """
+    if not isinstance(data, dict):
+        raise ScenarioError("a scenario must be a TOML table")
+    _check_keys(data, {"scenario", "noise", "plant", "events"}, "")
+    if "scenario" not in data:
+        raise ScenarioError("missing table '[scenario]'")
+    sc = _table(data, "scenario")
+    _check_keys(sc, {"name", "description", "duration_s", "mode"}, "scenario.")
+    name = sc.get("name", "scenario")
+    if not isinstance(name, str) or not name:
+        raise ScenarioError("'scenario.name' must be a non-empty string")
+    duration = _num(sc, "duration_s", "scenario.", positive=True)
+    if duration > 3600:
+        raise ScenarioError(f"'scenario.duration_s' = {duration} is longer than one hour")
+    mode = sc.get("mode", "rate")
+    if mode not in MODES:
+        raise ScenarioError(f"'scenario.mode' must be one of {', '.join(MODES)}, got {mode!r}")
+
+    noise = _table(data, "noise")
+    _check_keys(noise, {"gyro_std_rad_s", "gyro_bias_rad_s"}, "noise.")
+    std = _num(noise, "gyro_std_rad_s", "noise.", default=0.0, nonneg=True)
+    bias_v = noise.get("gyro_bias_rad_s", 0.0)
+    if isinstance(bias_v, dict):
+        _check_keys(bias_v, set(AXES), "noise.gyro_bias_rad_s.")
+        bias = {a: _num(bias_v, a, "noise.gyro_bias_rad_s.", default=0.0) for a in AXES}
+    else:
+        b = _num(noise, "gyro_bias_rad_s", "noise.", default=0.0)
+        bias = {a: b for a in AXES}
+
+    plant = _table(data, "plant")
+    _check_keys(plant, {"servo", "delay_s", "substeps", *AXES}, "plant.")
+    servo = plant.get("servo", "first_order")
+    if servo not in SERVO_MODELS:
+        raise ScenarioError(f"'plant.servo' must be one of {', '.join(SERVO_MODELS)}, got {servo!r}")
+    delay = _num(plant, "delay_s", "plant.", default=0.0, nonneg=True)
+    if delay > 1.0:
+        raise ScenarioError(f"'plant.delay_s' = {delay} s is implausibly long (max 1 s)")
+    sub = plant.get("substeps", 8)
+    if isinstance(sub, bool) or not isinstance(sub, int) or not 1 <= sub <= 1000:
+        raise ScenarioError(f"'plant.substeps' must be an integer 1..1000, got {sub!r}")
+    pert = {}
+    for ax in AXES:
+        t = _table(plant, ax, "plant.")
+        w = f"plant.{ax}."
+        _check_keys(t, {"delta", "wn_pct", "zeta_pct"}, w)
+        if "delta" in t and ("wn_pct" in t or "zeta_pct" in t):
+            raise ScenarioError(f"'{w}delta' and '{w}wn_pct'/'{w}zeta_pct' are exclusive: give one or the other")
+        delta = None
+        if "delta" in t:
+            d = t["delta"]
+            if (
+                not isinstance(d, list)
+                or len(d) != 3
+                or not all(isinstance(x, (int, float)) and not isinstance(x, bool) and math.isfinite(x) for x in d)
+            ):
+                raise ScenarioError(f"'{w}delta' must be a list of three finite numbers [dm, dc, dk]")
+            delta = tuple(float(x) for x in d)
+        wn = _num(t, "wn_pct", w, default=0.0)
+        zt = _num(t, "zeta_pct", w, default=0.0)
+        if wn <= -100 or zt <= -100:
+            raise ScenarioError(f"'{w}wn_pct' and '{w}zeta_pct' must be > -100")
+        pert[ax] = AxisPerturbation(delta, wn, zt)
+
+    evs_raw = data.get("events", [])
+    if not isinstance(evs_raw, list):
+        raise ScenarioError("'events' must be an array of tables ([[events]])")
+    events: list[Event] = []
+    for i, e in enumerate(evs_raw):
+        w = f"events[{i}]."
+        if not isinstance(e, dict):
+            raise ScenarioError(f"'events[{i}]' must be a table")
+        _check_keys(e, {"time_s", "axis", "kind", "amplitude", "unit", "width_s", "duration_s", "bandwidth_rad_s"}, w)
+        kind = e.get("kind")
+        if kind not in KINDS:
+            raise ScenarioError(f"'{w}kind' must be one of {', '.join(KINDS)}, got {kind!r}")
+        t0 = _num(e, "time_s", w, nonneg=True)
+        if t0 >= duration:
+            raise ScenarioError(f"'{w}time_s' = {t0} is not before scenario.duration_s = {duration}")
+        axis = e.get("axis")
+        if axis not in (*AXES, "both"):
+            raise ScenarioError(f"'{w}axis' must be pitch, roll or both, got {axis!r}")
+        amp = _num(e, "amplitude", w)
+        unit = e.get("unit")
+        if unit is not None:
+            if unit not in _UNITS:
+                raise ScenarioError(f"'{w}unit' must be one of {', '.join(_UNITS)}, got {unit!r}")
+            angle_unit = unit in ("rad", "deg")
+            wants_angle = kind in SETPOINT_KINDS and mode == "attitude"
+            if angle_unit != wants_angle:
+                need = "rad or deg" if wants_angle else "rad/s or deg/s"
+                raise ScenarioError(f"'{w}unit' {unit!r} does not fit a {kind} in {mode} mode (use {need})")
+            amp *= _UNITS[unit]
+        width = dur = bw = 0.0
+        if kind == "doublet":
+            width = _num(e, "width_s", w, positive=True)
+        if kind in ("gust", "turbulence"):
+            dur = _num(e, "duration_s", w, positive=True)
+        if kind == "turbulence":
+            bw = _num(e, "bandwidth_rad_s", w, positive=True)
+            if amp < 0:
+                raise ScenarioError(f"'{w}amplitude' of a turbulence is a standard deviation and must be >= 0")
+        for ax in AXES if axis == "both" else (axis,):
+            events.append(Event(t0, ax, kind, amp, width, dur, bw))
+    events.sort(key=lambda ev: (ev.time_s, AXES.index(ev.axis)))
+    return Scenario(
+        name=name,
+        description=str(sc.get("description", "")),
+        duration_s=duration,
+        mode=mode,
+        events=tuple(events),
+        gyro_std_rad_s=std,
+        gyro_bias_rad_s=bias,
+        servo=servo,
+        delay_s=delay,
+        substeps=int(sub),
+        perturbation=pert,
+        source=source,
+    )
+
+
+def scenario_text(path_or_name: str | Path | None = None) -> tuple[str, str]:
+    """(TOML text, source) of a shipped scenario name (``default``) or a file path."""
+    key = str(path_or_name or "default")
+    if key in SHIPPED:
+        return resources.files("fcsitl.data").joinpath(SHIPPED[key]).read_text(), f"shipped:{key}"
+    p = Path(key)
+    if not p.is_file():
+        raise ScenarioError(f"scenario {key!r} is neither a shipped scenario ({', '.join(SHIPPED)}) nor a file")
+    try:
+        return p.read_text(), str(p)
+    except OSError as e:
+        raise ScenarioError(f"cannot read scenario file {key}: {e.strerror or e}") from None
+
+
+def loads_scenario(text: str, source: str = "<string>") -> Scenario:
+    try:
+        data = tomllib.loads(text)
+    except tomllib.TOMLDecodeError as e:
+        raise ScenarioError(f"scenario {source} is not valid TOML: {e}") from None
+    return parse_scenario(data, source)
+
+
+def load_scenario(path_or_name: str | Path | None = None) -> Scenario:
+    """Load and validate a scenario by shipped name or TOML path."""
+    text, source = scenario_text(path_or_name)
+    return loads_scenario(text, source)
+
+
+# --- sampling on the loop grid (pure) -------------------------------------------------------
+
+
+def n_cycles(scn: Scenario, rate_hz: float) -> int:
+    """Number of loop cycles in the scenario."""
+    return int(round(scn.duration_s * rate_hz))
+
+
+def setpoint_table(scn: Scenario, rate_hz: float) -> np.ndarray:
+    """Setpoints per cycle, shape ``(n, 2)`` columns (roll, pitch) [rad/s or rad].
+
+    Cycle ``k`` is at scenario time ``k / rate_hz``; an event at ``time_s`` takes effect from the
+    first cycle at or after it.
+    """
+    n = n_cycles(scn, rate_hz)
+    t = np.arange(n) / rate_hz
+    out = np.zeros((n, 2))
+    eps = 1e-9
+    for j, ax in enumerate(("roll", "pitch")):
+        for e in scn.setpoint_events(ax):
+            if e.kind == "step":
+                out[:, j] += np.where(t >= e.time_s - eps, e.amplitude, 0.0)
+            else:  # doublet
+                up = (t >= e.time_s - eps) & (t < e.time_s + e.width_s - eps)
+                dn = (t >= e.time_s + e.width_s - eps) & (t < e.time_s + 2 * e.width_s - eps)
+                out[:, j] += np.where(up, e.amplitude, 0.0) - np.where(dn, e.amplitude, 0.0)
+    return out
+
+
+def disturbance_table(scn: Scenario, rate_hz: float, rng: np.random.Generator) -> np.ndarray:
+    """Output disturbance ``d`` per cycle, shape ``(n, 2)`` (roll, pitch) [rad/s], held over the cycle.
+
+    ``rng`` draws the turbulence (deterministic for a seeded generator).
+    """
+    n = n_cycles(scn, rate_hz)
+    dt = 1.0 / rate_hz
+    t = np.arange(n) * dt
+    out = np.zeros((n, 2))
+    eps = 1e-9
+    for j, ax in enumerate(("roll", "pitch")):
+        for e in scn.disturbance_events(ax):
+            on = t >= e.time_s - eps
+            if e.kind == "disturbance_step":
+                out[:, j] += np.where(on, e.amplitude, 0.0)
+                continue
+            win = on & (t < e.time_s + e.duration_s - eps)
+            if e.kind == "gust":
+                tau = (t - e.time_s) / e.duration_s
+                out[:, j] += np.where(win, 0.5 * e.amplitude * (1.0 - np.cos(2 * np.pi * tau)), 0.0)
+            else:  # turbulence: exact discretization of a first-order shaping filter
+                a = math.exp(-e.bandwidth_rad_s * dt)
+                g = e.amplitude * math.sqrt(1.0 - a * a)  # stationary std = amplitude
+                w = rng.standard_normal(n)
+                s = 0.0
+                seq = np.zeros(n)
+                for k in np.flatnonzero(win):
+                    s = a * s + g * w[k]
+                    seq[k] = s
+                out[:, j] += seq
+    return out

@@ -1,0 +1,122 @@
+"""Hand-made coefficient documents for the export tests (until the shipped controllers land).
+
+Each builder returns a finalized coefficient document (``firmware_model.coeffs.finalize``), so it
+passes the firmware's validating loader exactly like a designed controller would.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+import scipy.linalg as sla
+import scipy.signal as sig
+
+from firmware_model import coeffs as fc
+
+FS = 400.0
+
+
+def _doc(A, B, C, D, L, *, method, axis="pitch", inputs=("rate_error",), sos=None, fs=FS, act=(-1.0, 1.0)):
+    doc = {
+        "airframe": "joker3",
+        "axis": axis,
+        "method": method,
+        "sample_rate_hz": fs,
+        "inputs": [{"name": n, "unit": fc.KNOWN_INPUTS[n]} for n in inputs],
+        "outputs": [{"name": "delta_e" if axis == "pitch" else "delta_a", "unit": "normalized"}],
+        "continuous": None,
+        "discrete": {"A": A, "B": B, "C": C, "D": D, "dt": 1.0 / fs, "method": "tustin", "prewarp_rad_s": None},
+        "sos": sos,
+        "actuator": {"min": act[0], "max": act[1], "rate_limit_per_s": 20.0},
+        "design": {},
+        "provenance": {"generator": "tests/test_export_samples.py"},
+    }
+    if L is not None:
+        doc["anti_windup"] = {"L": L, "form": "observer"}
+    return fc.finalize(doc)
+
+
+def _observer_gain(A, C, q=1.0):
+    """Steady-state Kalman predictor gain (A − L C stable), computed in diagonally balanced coordinates."""
+    n = A.shape[0]
+    M = np.block([[A, np.zeros((n, 1))], [C, np.zeros((1, 1))]])
+    _, (scale, _) = sla.matrix_balance(M, permute=False, separate=True)
+    s = scale[:n]
+    Ab, Cb = A * s[None, :] / s[:, None], C * s[None, :]
+    P = sla.solve_discrete_are(Ab.T, Cb.T, q * np.eye(n), np.eye(1))
+    Lb = Ab @ P @ Cb.T @ np.linalg.inv(Cb @ P @ Cb.T + np.eye(1))
+    return s[:, None] * Lb
+
+
+def hinf_like(method="hinf", axis="pitch", anti_windup=True):
+    """Order-4 SISO loop-shaping-like controller: PI-ish W1 times a notch/lead, Tustin at 400 Hz."""
+    num = np.polymul([9 * 0.8, 9 * 7], [1.0, 4.4, 121.0])
+    den = np.polymul([1.0, 0.03], np.polymul([1.0, 60.0, 900.0], [1.0, 200.0]))
+    num = np.polymul(num, [1.0, 25.0])
+    bd, ad, _ = sig.cont2discrete((num * 50.0, den), 1 / FS, method="bilinear")
+    A, B, C, D = sig.tf2ss(np.ravel(bd), ad)
+    L = _observer_gain(A, C) if anti_windup else None
+    return _doc(A, B, C, D, L, method=method, axis=axis)
+
+
+def stiff22(seed=22, anti_windup=True):
+    """Random stable 22nd-order discrete SISO system with poles near 1, dense and ill-scaled."""
+    rng = np.random.default_rng(seed)
+    n = 22
+    blocks = []
+    radii = 1.0 - 10.0 ** rng.uniform(-4.0, -1.0, n // 2)
+    angles = 10.0 ** rng.uniform(-3.0, -0.3, n // 2)
+    angles[:3] = 0.0  # a few real poles (pairs of real poles)
+    for r, a in zip(radii, angles):
+        if a == 0.0:
+            blocks.append(np.diag([r, r - 0.5 * (1 - r)]))
+        else:
+            c, s = r * np.cos(a), r * np.sin(a)
+            blocks.append(np.array([[c, s], [-s, c]]))
+    Am = np.zeros((n, n))
+    for i, b in enumerate(blocks):
+        Am[2 * i : 2 * i + 2, 2 * i : 2 * i + 2] = b
+    Bm = rng.normal(size=(n, 1)) * np.sqrt(1 - radii.repeat(2))[:, None]
+    Cm = rng.normal(size=(1, n)) * 0.3
+    # dense, mildly ill-conditioned coordinates (what a synthesis tool hands out)
+    T = rng.normal(size=(n, n)) @ np.diag(10.0 ** rng.uniform(-1.5, 1.5, n))
+    Ti = np.linalg.inv(T)
+    A, B, C = Ti @ Am @ T, Ti @ Bm, Cm @ T
+    D = np.array([[0.05]])
+    L = _observer_gain(A, C, 0.1) if anti_windup else None
+    return _doc(A, B, C, D, L, method="mu", axis="roll")
+
+
+def di3():
+    """Order-2, three-input controller (rate command, rate, attitude error), like the DI law."""
+    A = np.array([[0.995, 0.0025], [-0.02, 0.97]])
+    B = np.array([[0.0025, -0.0025, 0.0], [0.01, -0.012, 0.004]])
+    C = np.array([[1.2, 0.4]])
+    D = np.array([[0.08, -0.1, 0.3]])
+    L = _observer_gain(A, C, 10.0)
+    return _doc(A, B, C, D, L, method="di", axis="roll", inputs=("rate_cmd", "rate", "attitude_error"))
+
+
+def static_gain():
+    """A pure gain (order 0): the degenerate case of every array."""
+    z = np.zeros((0, 0))
+    return _doc(z, np.zeros((0, 1)), np.zeros((1, 0)), [[0.4]], None, method="p")
+
+
+def float32_unstable():
+    """Stable in float64, but its pole 1 − 1e-9 rounds to exactly 1 in float32."""
+    A = np.array([[1.0 - 1e-9, 0.0], [0.0, 0.5]])
+    B = np.array([[1e-3], [1.0]])
+    C = np.array([[1.0, 1.0]])
+    D = np.array([[0.0]])
+    return _doc(A, B, C, D, None, method="stiff")
+
+
+ALL = {"hinf_like": hinf_like, "stiff22": stiff22, "di3": di3, "static_gain": static_gain}
+
+
+def test_samples_pass_the_firmware_loader():
+    for name, build in ALL.items():
+        c = fc.validate(build(), name)
+        assert c.order == {"hinf_like": 4, "stiff22": 22, "di3": 2, "static_gain": 0}[name]
+    c = fc.validate(float32_unstable(), "float32_unstable")
+    assert np.max(np.abs(np.linalg.eigvals(c.A))) < 1.0

@@ -123,7 +123,7 @@ def _num(tbl: dict, key: str, where: str, *, positive=False, nonneg=False, defau
     return float(v)
 
 
-def _weight(tbl: dict, key: str, where: str, *, strictly_proper_ok=True) -> Weight:
+def _weight(tbl: dict, key: str, where: str, *, integrator_ok: bool = False) -> Weight:
     w = _get(tbl, key, where)
     name = f"{where}.{key}"
     if not isinstance(w, dict):
@@ -147,10 +147,11 @@ def _weight(tbl: dict, key: str, where: str, *, strictly_proper_ok=True) -> Weig
         raise AirframeError(
             f"'{name}' is not proper: numerator degree {len(num) - 1} > denominator degree {len(den) - 1}"
         )
-    if len(den) > 1 and np.any(np.real(np.roots(den)) >= 0) and key not in ("w1", "w2"):
-        raise AirframeError(f"'{name}' must be stable: denominator {list(den)} has a root in Re s >= 0")
-    if len(den) > 1 and np.any(np.real(np.roots(den)) > 0):
-        raise AirframeError(f"'{name}' has an unstable pole: denominator {list(den)}")
+    if len(den) > 1:
+        # performance weights must be strictly stable; loop-shaping weights may integrate
+        worst = float(np.max(np.real(np.roots(den))))
+        if worst > 0 or (worst >= 0 and not integrator_ok):
+            raise AirframeError(f"'{name}' must be stable: denominator {list(den)} has a root with Re s = {worst:g}")
     return Weight(gain, num, den)
 
 
@@ -209,8 +210,8 @@ def parse_airframe(data: dict, source: str = "<dict>") -> Airframe:
             **pcts,
             wp=_weight(wts, "wp", f"{w}.weights"),
             wu=_weight(wts, "wu", f"{w}.weights"),
-            w1=_weight(ls, "w1", f"{w}.lsdp"),
-            w2=_weight(ls, "w2", f"{w}.lsdp"),
+            w1=_weight(ls, "w1", f"{w}.lsdp", integrator_ok=True),
+            w2=_weight(ls, "w2", f"{w}.lsdp", integrator_ok=True),
             di_wn=_num(di, "natural_frequency_rad_s", f"{w}.di", positive=True),
             di_zeta=_num(di, "damping", f"{w}.di", positive=True),
             di_attitude_gain=_num(di, "attitude_gain_1_s", f"{w}.di", positive=True),

@@ -10,6 +10,7 @@ import firmware_model.coeffs as schema
 from ..analysis.summary import analyze_controller, json_summary
 from ..design.hinf import format_gamma_table, GammaTest
 from ..design.pipeline import METHODS, design
+from ..errors import FcsitlError
 from ._common import add_airframe, fmt, print_json, progress
 
 HELP = """\
@@ -69,9 +70,9 @@ def run(args) -> int:
     if args.max_iter:
         mu_options["max_iter"] = args.max_iter
     if args.method != "mu" and mu_options:
-        raise ValueError("--mu-mode and --max-iter apply to --method mu only")
+        raise FcsitlError("--mu-mode and --max-iter apply to --method mu only")
     if args.method != "hinf" and args.gamma is not None:
-        raise ValueError("--gamma applies to --method hinf only")
+        raise FcsitlError("--gamma applies to --method hinf only")
     out = design(
         args.method,
         args.axis,

@@ -2,8 +2,8 @@
 
 Each subcommand lives in its own module under :mod:`fcsitl.cli` and exposes
 ``register(subparsers)``, which adds its parser and sets ``func`` (called with the parsed
-args, returning an exit code). User mistakes raise :class:`fcsitl.errors.FcsitlError` (or a
-:class:`ValueError` subclass of the firmware) and are printed as one line, without a traceback.
+args, returning an exit code). User mistakes raise :class:`fcsitl.errors.FcsitlError` (or the firmware's
+:class:`~firmware_model.coeffs.CoefficientFileError`) and are printed as one line, without a traceback.
 """
 
 from __future__ import annotations
@@ -13,6 +13,8 @@ import importlib
 import sys
 
 from .. import __version__
+from firmware_model.coeffs import CoefficientFileError
+
 from ..errors import FcsitlError
 
 #: subcommand modules, in --help order
@@ -67,9 +69,7 @@ def main(argv: list[str] | None = None) -> int:
     except KeyboardInterrupt:
         print("fcsitl: interrupted", file=sys.stderr)
         return 130
-    except (FcsitlError, ValueError, OSError) as e:
-        if isinstance(e, OSError) and not getattr(e, "filename", None) and not isinstance(e, FileNotFoundError):
-            raise
+    except (FcsitlError, CoefficientFileError) as e:
         print(f"fcsitl {args.command}: error: {e}", file=sys.stderr)
         return 1
 

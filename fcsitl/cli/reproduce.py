@@ -7,6 +7,7 @@ import time
 from pathlib import Path
 
 from ..reproduce import markdown, reproduce
+from ..errors import FcsitlError
 from ._common import add_airframe, print_json, progress
 from .analyze import write_plots
 
@@ -44,7 +45,7 @@ def run(args) -> int:
     methods = tuple(m.strip() for m in args.methods.split(",") if m.strip())
     bad = [m for m in methods if m not in ("hinf", "lsdp", "di", "mu")]
     if bad:
-        raise ValueError(f"unknown method(s) {', '.join(bad)}; choose from hinf, lsdp, di, mu")
+        raise FcsitlError(f"unknown method(s) {', '.join(bad)}; choose from hinf, lsdp, di, mu")
     t0 = time.perf_counter()
     rep = reproduce(args.airframe, methods, robust=not args.no_robust, progress=say)
     out = Path(args.out)

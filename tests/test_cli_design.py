@@ -1,0 +1,77 @@
+"""The design-side CLI as a user runs it: JSON contract, errors without tracebacks."""
+
+import json
+import subprocess
+import sys
+
+import pytest
+
+import firmware_model.coeffs as schema
+
+
+def fcsitl(*args, cwd=None):
+    return subprocess.run([sys.executable, "-m", "fcsitl", *args], capture_output=True, text=True, cwd=cwd, timeout=300)
+
+
+def test_design_json_contract(tmp_path):
+    out = tmp_path / "h.json"
+    r = fcsitl("design", "--method", "hinf", "--axis", "roll", "-o", str(out), "--json")
+    assert r.returncode == 0, r.stderr
+    j = json.loads(r.stdout)
+    for key in ("method", "axis", "file", "gamma", "emax", "np_peak", "step"):
+        assert key in j
+    assert j["method"] == "hinf" and j["axis"] == "roll" and j["file"] == str(out)
+    assert j["gamma"] == pytest.approx(1 + 9 / 2**14)
+    assert j["np_peak"] == pytest.approx(0.9697, rel=0.01)  # thesis NP peak, 1 %
+    assert set(j["step"]) >= {"overshoot_pct", "settling_time_s"}
+    assert len(j["gamma_iterations"]) == 15
+    schema.load(out)
+    assert "γ = 10.00000" in r.stderr  # progress on stderr
+
+
+def test_design_lsdp_emax_json(tmp_path):
+    r = fcsitl("design", "--method", "lsdp", "--axis", "pitch", "-o", str(tmp_path / "l.json"), "--json", "-q")
+    j = json.loads(r.stdout)
+    assert j["emax"] == pytest.approx(0.38435, rel=0.01)  # thesis emax, 1 %
+    assert r.stderr == ""
+
+
+def test_analyze_json(tmp_path):
+    f = tmp_path / "d.json"
+    assert fcsitl("design", "--method", "di", "--axis", "pitch", "-o", str(f), "-q", "--no-analysis").returncode == 0
+    r = fcsitl("analyze", str(f), "--json", "--plots", str(tmp_path / "p"), "-q")
+    assert r.returncode == 0, r.stderr
+    j = json.loads(r.stdout)
+    assert j["method"] == "di" and j["step"]["settling_time_s"] <= 0.2
+    assert all((tmp_path / "p").joinpath(p.split("/")[-1]).exists() for p in j["plots"])
+
+
+@pytest.mark.parametrize(
+    "args,needle",
+    [
+        (("design", "--method", "hinf", "--axis", "pitch", "--gamma", "0.5"), "below the optimal"),
+        (("design", "--method", "hinf", "--axis", "pitch", "--airframe", "nope.toml"), "neither a shipped airframe"),
+        (("analyze", "missing.json"), "cannot read"),
+        (("design", "--method", "lsdp", "--axis", "pitch", "--gamma", "2"), "--gamma applies"),
+    ],
+)
+def test_user_errors_are_one_line(tmp_path, args, needle):
+    r = fcsitl(*args, cwd=tmp_path)
+    assert r.returncode == 1
+    assert needle in r.stderr
+    assert "Traceback" not in r.stderr
+
+
+def test_analyze_refuses_tampered_file(tmp_path):
+    f = tmp_path / "h.json"
+    assert fcsitl("design", "--method", "hinf", "--axis", "pitch", "-o", str(f), "-q", "--no-analysis").returncode == 0
+    d = json.loads(f.read_text())
+    d["discrete"]["D"][0][0] += 1.0
+    f.write_text(json.dumps(d))
+    r = fcsitl("analyze", str(f))
+    assert r.returncode == 1 and "sha256 mismatch" in r.stderr and "Traceback" not in r.stderr
+
+
+def test_help_teaches():
+    r = fcsitl("design", "--help")
+    assert r.returncode == 0 and "examples:" in r.stdout and "--gamma" in r.stdout

@@ -580,8 +580,8 @@ class Firmware:
             self.send_param(i)  # broadcast: every GCS learns the new value
         else:
             self.log("param_refused", name=name, value=f"{value:g}", reason=json.dumps(msg))
-            self.statustext(mavlink.MAV_SEVERITY_WARNING, msg)
             self.send_param(i, addr)  # always answered, with the unchanged value
+            self.statustext(mavlink.MAV_SEVERITY_WARNING, msg)
 
     def on_command(self, cmd: int, p: list, m, addr) -> None:
         result = mavlink.MAV_RESULT_UNSUPPORTED

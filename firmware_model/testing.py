@@ -152,7 +152,13 @@ class FirmwareProcess:
         return False
 
     def events(self, name: str) -> list[str]:
-        return [ln for ln in list(self.lines) if f" {name}" in ln and ln.startswith("fw ")]
+        """Event log lines (``fw <t> <event> k=v ...``) whose event is ``name``."""
+        out = []
+        for ln in list(self.lines):
+            parts = ln.split()
+            if len(parts) >= 3 and parts[0] == "fw" and parts[2] == name:
+                out.append(ln)
+        return out
 
 
 class Peer:

@@ -1,0 +1,187 @@
+#!/usr/bin/env python
+"""Benchmark the firmware loop: controller step cost per axis and real-time period jitter.
+
+Everything is measured in this one process, each against a baseline run here too:
+
+* step cost: ``AxisController.step`` (input vector by name, output, saturation, observer
+  anti-windup update) for orders 2, 4, 22, against a bare ``numpy.dot(A, x, out=...)`` of the
+  same size; and the whole two-axis ``ControlChain.step`` (outer loop included);
+* jitter: the firmware's real-time loop (``Firmware._run_realtime``: sockets, MAVLink out,
+  telemetry, armed, fed HIL_SENSOR at the loop rate by a thread of this process) at 400 Hz and
+  1 kHz, against a bare deadline loop (same select-based wait, no work) at the same rate.
+
+Usage::
+
+    python tools/bench_loop.py [--seconds 3] [--json]
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import select
+import socket
+import sys
+import tempfile
+import threading
+import time
+import timeit
+from pathlib import Path
+
+import numpy as np
+
+sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
+
+from firmware_model.coeffs import dump, finalize, validate  # noqa: E402
+from firmware_model.control.chain import MODE_ATTITUDE, SIGNALS, AxisController, ControlChain  # noqa: E402
+from firmware_model.link import contract  # noqa: E402
+from firmware_model.link.mavio import Encoder  # noqa: E402
+from firmware_model.runtime import Config, Firmware  # noqa: E402
+from firmware_model.stats import PeriodStats, next_deadline  # noqa: E402
+from firmware_model.testing import random_stable_doc  # noqa: E402
+
+
+def _best_us(fn, number, repeat=5):
+    return min(timeit.repeat(fn, number=number, repeat=repeat)) / number * 1e6
+
+
+def bench_step(orders=(2, 4, 22), number=20000):
+    rows = []
+    for n in orders:
+        m = 3 if n <= 4 else 1
+        inputs = ("attitude_cmd", "attitude", "rate") if m == 3 else ("rate_error",)
+        doc = random_stable_doc(n, m, seed=n, inputs=inputs)
+        doc["anti_windup"] = {"L": np.full((n, 1), 0.01).tolist(), "form": "observer"}
+        c = validate(finalize(doc))
+        ac = AxisController(c)
+        sig = np.zeros(len(SIGNALS))
+        sig[:] = 0.01
+        A = c.A.copy()
+        x = np.ones(n)
+        out = np.empty(n)
+        step = _best_us(lambda: ac.step(sig), number)
+        base = _best_us(lambda: np.dot(A, x, out=out), number)
+        rows.append({"order": n, "inputs": m, "step_us": step, "baseline_dot_us": base, "ratio": step / base})
+    # full chain, both axes order 22 (the largest mu controller), attitude mode
+    cp = validate(random_stable_doc(22, 1, seed=1, axis="pitch"))
+    cr = validate(random_stable_doc(22, 1, seed=2, axis="roll"))
+    chain = ControlChain({"pitch": AxisController(cp), "roll": AxisController(cr)}, 1 / 400)
+    chain.gain[:] = 4.0
+    chain.rate_limit[:] = 1.0
+    sp, rt, at = [0.1, 0.1], [0.0, 0.0], [0.01, 0.02]
+    chain_us = _best_us(lambda: chain.step(MODE_ATTITUDE, sp, rt, rt, at), number)
+    A = cp.A.copy()
+    x = np.ones(22)
+    out = np.empty(22)
+    base = _best_us(lambda: np.dot(A, x, out=out), number)
+    return rows, {"chain_two_axes_order22_us": chain_us, "baseline_dot_us": base, "ratio": chain_us / base}
+
+
+def bare_loop_jitter(rate_hz, seconds):
+    """Baseline: the same deadline scheduling (select wait) with no work."""
+    period = 1.0 / rate_hz
+    s = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
+    s.bind((contract.HOST, 0))
+    ps = PeriodStats(period * 1e6)
+    overruns = 0
+    t0 = time.monotonic()
+    deadline = t0 + period
+    cycles = 0
+    while deadline - t0 < seconds:
+        while True:
+            now = time.monotonic()
+            if now >= deadline:
+                break
+            select.select([s], [], [], deadline - now)
+        ps.tick(time.monotonic() * 1e6)
+        cycles += 1
+        deadline, missed = next_deadline(deadline, time.monotonic(), period)
+        overruns += missed
+    s.close()
+    return {"cycles": cycles, "overruns": overruns, **{f"jitter_{k}_us": v for k, v in ps.jitter.summary().items()
+                                                        if k != "samples"}}
+
+
+def firmware_jitter(rate_hz, seconds, tmp):
+    """The firmware's real-time loop in this process, armed, fed HIL_SENSOR at the loop rate."""
+    docs = []
+    for axis, seed in (("pitch", 1), ("roll", 2)):
+        p = Path(tmp) / f"{axis}_{rate_hz:g}.json"
+        dump(random_stable_doc(22, 1, seed=seed, axis=axis, rate_hz=rate_hz), p)
+        docs.append(str(p))
+    lines = []
+    cfg = Config(coeff_files=docs, lockstep=False, hil=(contract.HOST, 0), gcs=(contract.HOST, 0),
+                 auto_arm=True, duration_s=seconds)
+    fw = Firmware(cfg, log=lines.append)
+    fw.open()
+    gcs = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
+    gcs.bind((contract.HOST, 0))
+    enc_g = Encoder(contract.GCS_SYSID, contract.GCS_COMPID)
+    gcs.sendto(enc_g.pack(enc_g.mav.heartbeat_encode(6, 8, 0, 0, 0, 3)), fw.gcs_address)  # telemetry on
+    stop = threading.Event()
+
+    def feeder():
+        enc = Encoder(contract.SIM_SYSID, contract.SIM_COMPID)
+        s = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
+        k = 0
+        period = 1.0 / rate_hz
+        t0 = time.monotonic()
+        while not stop.is_set():
+            msg = enc.mav.hil_sensor_encode(int(k * period * 1e6), 0, 0, -9.81, 0.01, 0.02, 0, 0, 0, 0, 1013, 0, 0,
+                                            20, contract.HIL_SENSOR_GYRO_BITS, 0)
+            s.sendto(enc.pack(msg), fw.hil_address)
+            k += 1
+            time.sleep(max(0.0, t0 + k * period - time.monotonic()))
+        s.close()
+
+    th = threading.Thread(target=feeder, daemon=True)
+    th.start()
+    try:
+        fw.run()
+    finally:
+        stop.set()
+        th.join(2)
+        fw.close()
+        gcs.close()
+    st = fw.stats()
+    return {"cycles": st["cycles"], "overruns": st["overruns"], "armed": st["armed"],
+            **{f"jitter_{k}_us": v for k, v in st["jitter_us"].items() if k != "samples"},
+            "step_p50_us": st["step_us"]["p50"]}
+
+
+def main(argv=None):
+    ap = argparse.ArgumentParser(description=__doc__.split("\n")[0])
+    ap.add_argument("--seconds", type=float, default=3.0, help="duration of each jitter run [s]")
+    ap.add_argument("--json", action="store_true", help="print one JSON object instead of a table")
+    args = ap.parse_args(argv)
+    rows, chain = bench_step()
+    jit = {}
+    with tempfile.TemporaryDirectory() as tmp:
+        for hz in (400.0, 1000.0):
+            base = bare_loop_jitter(hz, args.seconds)
+            fwj = firmware_jitter(hz, args.seconds, tmp)
+            jit[f"{hz:g}"] = {"firmware": fwj, "bare_loop": base,
+                              "ratio_p99": fwj["jitter_p99_us"] / max(base["jitter_p99_us"], 1e-9)}
+    result = {"step": rows, "chain": chain, "jitter": jit, "seconds": args.seconds}
+    if args.json:
+        print(json.dumps(result, indent=1))
+        return 0
+    print("controller step per axis (best of 5, µs)  vs bare np.dot(A, x) of the same size")
+    print(f"{'order':>5} {'inputs':>6} {'step_us':>8} {'dot_us':>7} {'ratio':>6}")
+    for r in rows:
+        print(f"{r['order']:>5} {r['inputs']:>6} {r['step_us']:8.2f} {r['baseline_dot_us']:7.2f} {r['ratio']:6.1f}")
+    print(f"two-axis chain, order 22 each, attitude mode: {chain['chain_two_axes_order22_us']:.2f} µs "
+          f"(ratio {chain['ratio']:.1f} to one np.dot)")
+    print(f"\nreal-time period jitter |period - nominal| over {args.seconds:g} s (µs), vs a bare deadline loop")
+    print(f"{'rate':>6} {'loop':>9} {'cycles':>7} {'overruns':>8} {'p50':>7} {'p99':>8} {'max':>8}")
+    for hz, d in jit.items():
+        for name in ("firmware", "bare_loop"):
+            r = d[name]
+            print(f"{hz:>6} {name:>9} {r['cycles']:7d} {r['overruns']:8d} {r['jitter_p50_us']:7.1f} "
+                  f"{r['jitter_p99_us']:8.1f} {r['jitter_max_us']:8.1f}")
+        print(f"{'':>6} ratio p99 firmware/bare = {d['ratio_p99']:.2f}")
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())

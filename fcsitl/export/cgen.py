@@ -12,7 +12,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from .check import Accuracy, TestSequence
+from .check import Accuracy, TestSequence, delta_matrix
 from .errors import ExportError
 from .realize import SosRealization, StateSpaceRealization
 
@@ -201,7 +201,7 @@ def render_header(u: CUnit) -> str:
     if u.sos is None:
         s = u.ss
         lines += [
-            f" * Realization:  state space, {s.form}: {_comment_safe(s.note)}.",
+            f" * Realization:  state space, {_comment_safe(s.note)}.",
             " *   The state is z with x_file = T z; A = T^-1 A_file T, B = T^-1 B_file, C = C_file T,",
             " *   L = T^-1 L_file (the same similarity), so the law below, anti-windup included, is the",
             " *   coefficient file's law exactly, up to rounding of the coefficients.",
@@ -210,12 +210,16 @@ def render_header(u: CUnit) -> str:
             f" *   v  = C z + D in                      {N}_output: unsaturated command",
             f" *   u  = sat(v) to [{M}_U_MIN, {M}_U_MAX]",
             f" *   z+ = A z + B in + L (u_applied - v)  {N}_update: observer-form anti-windup",
+            f" *   Delta form: the code stores A - I ({N}_A_minus_I) and computes",
+            " *   z+ = z + ((A - I) z + B in + L w), the same law, so that poles near z = 1 (integral",
+            " *   action: 1 - 1e-5 in the shipped H-infinity controllers) keep full relative precision.",
+            " *   For a library that wants A itself (e.g. arm_mat_vec_mult_f32), add 1 to the diagonal.",
             f" *   {N}_step = output, saturate, update with u_applied = u; returns u.",
         ]
         if not u.has_aw:
             lines.append(" *   The coefficient file has no anti-windup gain: L = 0 and u_applied is not used.")
         lines += [
-            f" *   Arrays are row-major: {N}_A[i * {M}_N_STATES + k], {N}_B[i * {M}_N_INPUTS + j].",
+            f" *   Arrays are row-major: {N}_A_minus_I[i * {M}_N_STATES + k], {N}_B[i * {M}_N_INPUTS + j].",
         ]
     else:
         s = u.sos
@@ -280,7 +284,10 @@ def render_header(u: CUnit) -> str:
         s = u.ss
         n = s.order
         out += f"#define {M}_N_STATES {n}\n\n"
-        out += _array(t, f"{N}_A", f"{M}_N_STATES * {M}_N_STATES", s.A, p, "A, row-major")
+        out += _array(
+            t, f"{N}_A_minus_I", f"{M}_N_STATES * {M}_N_STATES", delta_matrix(s), p,
+            "A - I, row-major (delta form: z+ = z + (A - I) z + B in + L w)",
+        )
         out += _array(t, f"{N}_B", f"{M}_N_STATES * {M}_N_INPUTS", s.B, p, "B, row-major")
         out += _array(t, f"{N}_C", f"{M}_N_STATES", s.C, p, "C")
         out += _array(t, f"{N}_D", f"{M}_N_INPUTS", s.D, p, "D")
@@ -349,18 +356,18 @@ def render_source(u: CUnit) -> str:
             f"    for (i = 0; i < {M}_N_STATES; ++i) {{\n        v += {N}_C[i] * s->x[i];\n    }}\n"
             f"    for (i = 0; i < {M}_N_INPUTS; ++i) {{\n        v += {N}_D[i] * in[i];\n    }}\n"
             f"    return v;\n}}\n\n"
-            f"/* z+ = A z + B in + L w, with w = u_applied - v */\n"
+            f"/* z+ = z + ((A - I) z + B in + L w), with w = u_applied - v */\n"
             f"static void {N}_advance({N}_state_t *s, const {t} *in, {t} w)\n{{\n"
             f"    {t} next[{M}_N_STATES];\n    int i, k;\n"
             + ("" if u.has_aw else "    (void)w; /* no anti-windup gain in the coefficient file */\n")
             + f"    for (i = 0; i < {M}_N_STATES; ++i) {{\n"
             f"        {t} acc = {zero};\n"
             f"        for (k = 0; k < {M}_N_STATES; ++k) {{\n"
-            f"            acc += {N}_A[i * {M}_N_STATES + k] * s->x[k];\n        }}\n"
+            f"            acc += {N}_A_minus_I[i * {M}_N_STATES + k] * s->x[k];\n        }}\n"
             f"        for (k = 0; k < {M}_N_INPUTS; ++k) {{\n"
             f"            acc += {N}_B[i * {M}_N_INPUTS + k] * in[k];\n        }}\n"
             f"{aw}"
-            f"        next[i] = acc;\n    }}\n"
+            f"        next[i] = s->x[i] + acc;\n    }}\n"
             f"    for (i = 0; i < {M}_N_STATES; ++i) {{\n        s->x[i] = next[i];\n    }}\n}}\n\n"
         )
     else:

@@ -33,9 +33,14 @@ from .realize import (
 #: float64 runtime's own roundoff in a poorly conditioned file realization with poles near 1.
 TOL_U = {"float32": 1e-4, "float64": 1e-8}
 #: Max relative frequency-response error of the rounded coefficients (evaluated exactly) against
-#: the file's float64 controller, DC to Nyquist: 1e-3 is 0.009 dB / 0.06 degrees. Never tighter
-#: than the float64 evaluation itself allows (:func:`fcsitl.export.realize.exactness_tol`).
+#: the file's float64 controller, DC to Nyquist, per input channel: 1e-3 is 0.009 dB / 0.06
+#: degrees. Where a channel's response is below FREQ_FLOOR of its own peak (near a zero: e.g.
+#: the DI's attitude-command channel has an exact DC zero, the difference of two gains of 305)
+#: the error is measured against FREQ_FLOOR times the peak, i.e. the check is
+#: ``|ΔH| <= TOL_FREQ (|H| + FREQ_FLOOR ‖H‖∞)``. Never tighter than the float64 evaluation
+#: itself allows (:func:`fcsitl.export.realize.exactness_tol`).
 TOL_FREQ = {"float32": 1e-3, "float64": 1e-9}
+FREQ_FLOOR = 1e-3
 #: Length of the stored test sequence, seconds.
 SEQUENCE_SECONDS = 6.0
 
@@ -138,7 +143,9 @@ def reference_sequence(coeffs, seconds: float = SEQUENCE_SECONDS) -> TestSequenc
        2/m of the half-span over the second half of the + pulse (or peaks at 3/m if that level
        is under 2 % of the peak),
        with the sign that drives ``v`` positive there, so the channels add up and the actuator
-       saturates for a stretch (anti-windup active);
+       saturates for a stretch (anti-windup active); if fewer than 5 % of the steps saturate
+       (channels cancelling, e.g. command and measurement of the DI), the pulses are doubled
+       until they do;
     3. small signal again: recovery from saturation.
 
     Parameters
@@ -189,13 +196,19 @@ def reference_sequence(coeffs, seconds: float = SEQUENCE_SECONDS) -> TestSequenc
         else:
             a_big = 3.0 * half / m / p_big if p_big > 0 else 0.0
         inputs[:, j] = a_small * small + sign * a_big * big
-    inputs = inputs.astype(np.float32).astype(np.float64)
-    ctl = StateSpaceController.from_coefficients(coeffs)
-    v = np.empty(N)
-    u = np.empty(N)
-    for k in range(N):
-        v[k] = ctl.output(inputs[k])
-        u[k] = ctl.step(inputs[k])
+    want = max(1, N // 20)
+    for _ in range(12):  # grow the pulses until at least 5 % of the steps saturate
+        seq_in = inputs.astype(np.float32).astype(np.float64)
+        ctl = StateSpaceController.from_coefficients(coeffs)
+        v = np.empty(N)
+        u = np.empty(N)
+        for k in range(N):
+            v[k] = ctl.output(seq_in[k])
+            u[k] = ctl.step(seq_in[k])
+        if int(np.sum((v > coeffs.u_max) | (v < coeffs.u_min))) >= want:
+            break
+        inputs[third : 2 * third] *= 2.0
+    inputs = seq_in
     saturated = int(np.sum((v > coeffs.u_max) | (v < coeffs.u_min)))
     desc = (
         f"{N} steps at {fs:g} Hz: small signal {third} steps, saturating pulses {third} steps "
@@ -212,14 +225,27 @@ def rounded(x, precision: str) -> np.ndarray:
     return np.asarray(x, dtype=np.float64).astype(DTYPES[precision])
 
 
+def delta_matrix(real: StateSpaceRealization) -> np.ndarray:
+    """``A − I``, the matrix the generated code stores (delta form).
+
+    The update is written ``x⁺ = x + ((A − I) x + B e + L w)``: algebraically the runtime's
+    ``A x + B e + L w``, but a pole at ``1 − δ`` is stored as an entry near ``−δ`` with full
+    relative precision instead of an entry near 1 whose rounding (≈ 6e-8 in float32) is a
+    large fraction of δ. The shipped H∞ controllers have δ ≈ 1e-5: rounding A itself would
+    move their DC gain by up to 0.3 %.
+    """
+    return np.asarray(real.A, float) - np.eye(real.order)
+
+
 def emulate_ss(real: StateSpaceRealization, inputs, u_min, u_max, precision: str):
     """Run the generated C's state-space law in ``precision``; returns ``(v, u)`` as float64.
 
     Same operations as ``NAME_output`` / ``NAME_update`` / ``NAME_step``: ``v = C x + D e``,
-    ``u = sat(v)``, ``x⁺ = A x + B e + L (u − v)``.
+    ``u = sat(v)``, ``x⁺ = x + ((A − I) x + B e + L (u − v))`` (delta form, see
+    :func:`delta_matrix`).
     """
     dt = DTYPES[precision]
-    A, B, C, D, L = (rounded(M, precision) for M in (real.A, real.B, real.C, real.D, real.L))
+    Ad, B, C, D, L = (rounded(M, precision) for M in (delta_matrix(real), real.B, real.C, real.D, real.L))
     C, D, L = C.ravel(), D.ravel(), L.ravel()
     lo, hi = dt(u_min), dt(u_max)
     E = rounded(inputs, precision)
@@ -230,7 +256,7 @@ def emulate_ss(real: StateSpaceRealization, inputs, u_min, u_max, precision: str
         v = dt(C @ x) + dt(D @ e) if real.order else dt(D @ e)
         u = hi if v > hi else (lo if v < lo else v)
         if real.order:
-            x = (A @ x + B @ e) + L * dt(u - v)
+            x = x + ((Ad @ x + B @ e) + L * dt(u - v))
         vs[k], us[k] = v, u
     return vs, us
 
@@ -296,7 +322,8 @@ def assess(coeffs, seq: TestSequence, precision: str, *, ss: StateSpaceRealizati
     th = freq_grid(300)
     H_ref = ss_freq(coeffs.A, coeffs.B, coeffs.C, coeffs.D, th)
     if ss is not None:
-        A, B, C, D, L = (rounded(M, precision).astype(float) for M in (ss.A, ss.B, ss.C, ss.D, ss.L))
+        Ad, B, C, D, L = (rounded(M, precision).astype(float) for M in (delta_matrix(ss), ss.B, ss.C, ss.D, ss.L))
+        A = Ad + np.eye(ss.order)  # the state matrix the rounded delta-form code realizes
         v, u = emulate_ss(ss, seq.inputs, coeffs.u_min, coeffs.u_max, precision)
         rho, rho_aw = _rho(A), _rho(A - L @ C)
         H = ss_freq(A, B, C, D, th)
@@ -318,7 +345,7 @@ def assess(coeffs, seq: TestSequence, precision: str, *, ss: StateSpaceRealizati
         err_v = float("inf")
     tol_freq = max(TOL_FREQ[precision], exactness_tol(coeffs.A))
     return Accuracy(
-        precision, err_u, err_v, tol_u, rel_freq_error(H_ref, H), tol_freq,
+        precision, err_u, err_v, tol_u, rel_freq_error(H_ref, H, FREQ_FLOOR), tol_freq,
         rho, rho_aw, len(seq.u), seq.saturated,
     )
 

@@ -140,14 +140,27 @@ def sos_freq(sos_scipy, theta) -> np.ndarray:
     return h
 
 
-def rel_freq_error(H_ref, H) -> float:
-    """``max |H − H_ref| / (|H_ref| + 1e-6 ‖H_ref‖∞)`` over the grid and every channel."""
+def rel_freq_error(H_ref, H, floor: float = 1e-6) -> float:
+    """Max over the grid of ``|H − H_ref| / (|H_ref| + floor ‖H_ref‖∞)``, per channel.
+
+    Relative error where the response is significant; where a channel's response is below
+    ``floor`` times its own peak (near a zero, e.g. a DC zero), the error is measured against
+    ``floor`` times that peak instead. Channels (columns) are normalized separately since their
+    units differ.
+    """
     H_ref = np.asarray(H_ref)
     H = np.asarray(H)
-    peak = float(np.max(np.abs(H_ref))) if H_ref.size else 0.0
-    if peak == 0.0:
-        return float(np.max(np.abs(H))) if H.size else 0.0
-    return float(np.max(np.abs(H - H_ref) / (np.abs(H_ref) + 1e-6 * peak)))
+    if H_ref.ndim == 1:
+        H_ref, H = H_ref[:, None], H[:, None]
+    worst = 0.0
+    for j in range(H_ref.shape[1]):
+        peak = float(np.max(np.abs(H_ref[:, j]))) if H_ref.shape[0] else 0.0
+        d = np.abs(H[:, j] - H_ref[:, j])
+        if peak == 0.0:
+            worst = max(worst, float(np.max(d)) if d.size else 0.0)
+        else:
+            worst = max(worst, float(np.max(d / (np.abs(H_ref[:, j]) + floor * peak))))
+    return worst
 
 
 def _extended_error(A, B, C, D, L, A2, B2, C2, D2, L2) -> float:

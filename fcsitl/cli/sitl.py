@@ -1,0 +1,57 @@
+"""``fcsitl sitl``: fly coefficient files in software-in-the-loop (firmware + plant over MAVLink)."""
+
+from __future__ import annotations
+
+import argparse
+import json
+import sys
+
+DESCRIPTION = """\
+Start the firmware runtime and the plant simulator as two processes (lockstep by default), arm
+over the GCS link, fly the scenario, disarm and stop both. With no arguments: the shipped default
+H-infinity pitch and roll controllers fly the default scenario (the thesis's rate-step and
+disturbance tests). Writes hil.tlog + gcs.tlog, plant.csv, response.png, actuators.png and
+summary.json into --out (default: a new folder under runs/)."""
+
+
+def register(subparsers) -> None:
+    p = subparsers.add_parser("sitl", help="fly controllers in SITL: firmware + plant simulator over MAVLink",
+                              description=DESCRIPTION, formatter_class=argparse.RawDescriptionHelpFormatter)
+    p.add_argument("--coeffs", default=None, metavar="FILE,FILE",
+                   help="coefficient files (one per axis; default: design/load the shipped H-infinity pair)")
+    p.add_argument("--scenario", default="default", metavar="FILE", help="scenario TOML (default: shipped default)")
+    p.add_argument("--seed", type=int, default=0, help="seed of noise, turbulence and loss draws (default 0)")
+    p.add_argument("--airframe", default=None, metavar="PATH", help="airframe TOML (default: shipped joker3)")
+    p.add_argument("--loss", type=float, default=0.0, metavar="PCT", help="inject packet loss on the plant link [%%]")
+    p.add_argument("--out", default=None, metavar="DIR", help="output folder (default: runs/<time>-<scenario>)")
+    p.add_argument("--realtime", action="store_true", help="run in real time instead of lockstep")
+    p.add_argument("--gcs", default=None, metavar="udp:HOST:PORT",
+                   help="also send telemetry to this ground station (QGroundControl, MAVProxy)")
+    p.add_argument("--timeout-ms", type=float, default=20.0, help="plant's lockstep answer timeout [ms]")
+    p.add_argument("--quiet", action="store_true", help="no progress lines on stderr")
+    p.add_argument("--json", action="store_true", help="print summary.json on stdout")
+    p.set_defaults(func=run)
+
+
+def run(args) -> int:
+    from ..sitl.run import SitlOptions, run_sitl
+
+    coeffs = [c for c in args.coeffs.split(",") if c] if args.coeffs else None
+    opts = SitlOptions(
+        coeffs=coeffs,
+        scenario=args.scenario,
+        seed=args.seed,
+        airframe=args.airframe,
+        loss_pct=args.loss,
+        out=args.out,
+        realtime=args.realtime,
+        gcs=args.gcs,
+        progress=not args.quiet,
+        timeout_ms=args.timeout_ms,
+    )
+    code, summary = run_sitl(opts)
+    if args.json:
+        print(json.dumps(summary, indent=1))
+    if code != 0:
+        print(f"fcsitl sitl: error: {summary.get('error')}", file=sys.stderr)
+    return code

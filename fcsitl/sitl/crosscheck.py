@@ -1,0 +1,70 @@
+"""Linear closed-loop simulation of a design, to cross-check the SITL (pure).
+
+The same discrete controller (the coefficient file's ``discrete`` matrices), the same plant
+(the airframe's rate dynamics, perturbed as in the scenario) discretized by ZOH at the loop
+rate with an ideal servo, no noise and no delay; the controls computed from the sample at
+``t_k`` are held over ``[t_k, t_{k+1})`` exactly as in lockstep. Rate-loop controllers only
+(inputs among ``rate_error``, ``rate_cmd``, ``rate``).
+"""
+
+from __future__ import annotations
+
+import control as ct
+import numpy as np
+
+from ..models.uncertain import nominal_plant, perturbed_plant, plant_from_percent
+
+RATE_INPUTS = ("rate_error", "rate_cmd", "rate")
+
+
+def linear_rate_response(coeffs, axis, r: np.ndarray, d: np.ndarray | None = None, perturbation=None) -> dict:
+    """Simulate the discrete rate loop of one axis.
+
+    Parameters
+    ----------
+    coeffs : firmware_model.coeffs.Coefficients
+        The controller (its rate must be the loop rate).
+    axis : fcsitl.airframe.Axis
+        The axis's plant data.
+    r : array, shape (n,)
+        Rate command per cycle [rad/s].
+    d : array, shape (n,), optional
+        Output disturbance per cycle [rad/s] (measured rate is ``x + d``).
+    perturbation : fcsitl.sitl.scenario.AxisPerturbation, optional
+
+    Returns
+    -------
+    dict with arrays ``y`` (body rate, rad/s) and ``u`` (command, unsaturated, normalized).
+    """
+    names = coeffs.input_names
+    bad = [n for n in names if n not in RATE_INPUTS]
+    if bad:
+        raise ValueError(f"cross-check handles rate-loop controllers only; inputs {bad} need attitude")
+    if perturbation is not None and perturbation.delta is not None:
+        G = perturbed_plant(axis, perturbation.delta)
+    elif perturbation is not None and (perturbation.wn_pct or perturbation.zeta_pct):
+        G = plant_from_percent(axis, perturbation.wn_pct, perturbation.zeta_pct)
+    else:
+        G = nominal_plant(axis)
+    Gd = ct.sample_system(G, coeffs.dt, method="zoh")
+    Ap, Bp, Cp = (np.asarray(M, float) for M in (Gd.A, Gd.B, Gd.C))
+    A, B, C, D = coeffs.A, coeffs.B, coeffs.C, coeffs.D
+    n = len(r)
+    d = np.zeros(n) if d is None else np.asarray(d, float)
+    xp = np.zeros(Ap.shape[0])
+    xk = np.zeros(A.shape[0])
+    y = np.zeros(n)
+    u = np.zeros(n)
+    sig = np.zeros(len(names))
+    for k in range(n):
+        yk = float(Cp @ xp) + d[k]
+        vals = {"rate_error": r[k] - yk, "rate_cmd": r[k], "rate": yk}
+        for i, nm in enumerate(names):
+            sig[i] = vals[nm]
+        uk = float(C @ xk + D @ sig) if A.shape[0] else float(D @ sig)
+        if A.shape[0]:
+            xk = A @ xk + B @ sig
+        xp = Ap @ xp + Bp[:, 0] * uk
+        y[k] = yk
+        u[k] = uk
+    return {"y": y, "u": u}

@@ -1,0 +1,500 @@
+"""``fcsitl sitl``: start the firmware and the plant simulator, fly a scenario, report (thin shell).
+
+Sequence (docs/sitl.md):
+
+1. start ``python -m firmware_model`` (HIL and GCS ports picked free, stats and event log in the
+   run folder) and wait for its ``READY`` line;
+2. open the GCS link (a UDP socket that sends HEARTBEATs and logs everything to ``gcs.tlog``)
+   and wait for the firmware's HEARTBEAT;
+3. start ``python -m fcsitl.plant`` against the firmware's HIL port; it answers the first
+   lockstep cycle and holds at t = 0 (``HOLD`` line) until the firmware reports armed;
+4. arm with ``MAV_CMD_COMPONENT_ARM_DISARM`` over the GCS link (re-tried while the firmware
+   says TEMPORARILY_REJECTED, i.e. its HIL link is not healthy yet);
+5. wait for the plant's ``DONE`` line, disarm, wait for the plant to write its files, stop the
+   firmware with SIGTERM (it writes its stats) - killing either process on a time-out;
+6. compute the figures, write ``summary.json`` and the plots.
+
+If either process dies the run fails with its exit code in the message; after a plant death
+the firmware's link-loss failsafe is awaited and reported. Both processes are always stopped
+(``finally``), and on Linux they also get SIGTERM if this process dies (PR_SET_PDEATHSIG).
+"""
+
+from __future__ import annotations
+
+import json
+import os
+import queue
+import select
+import signal
+import socket
+import struct
+import subprocess
+import sys
+import threading
+import time
+from dataclasses import dataclass, field
+from datetime import datetime, timezone
+from pathlib import Path
+
+from firmware_model.link import contract
+from firmware_model.link.contract import mavlink
+
+from ..errors import FcsitlError
+
+TLOG_TS = struct.Struct(">Q")
+
+
+class SitlError(FcsitlError):
+    """The SITL run failed (a process died, did not start, or did not answer)."""
+
+
+@dataclass
+class SitlOptions:
+    coeffs: list[str] | None = None
+    scenario: str = "default"
+    seed: int = 0
+    airframe: str | None = None
+    loss_pct: float = 0.0
+    out: str | None = None
+    realtime: bool = False
+    gcs: str | None = None  #: forward telemetry to this ground station (firmware --gcs-peer)
+    progress: bool = True
+    timeout_ms: float = 20.0
+    start_timeout_s: float = 30.0
+    flight_timeout_s: float | None = None  #: wall-clock limit of the flight (default from duration)
+    extra_plant_args: list[str] = field(default_factory=list)
+    log: object = None  #: stream for progress lines (default stderr)
+
+
+def _pdeathsig():  # runs in the child before exec
+    try:
+        import ctypes
+
+        ctypes.CDLL("libc.so.6", use_errno=True).prctl(1, signal.SIGTERM)  # PR_SET_PDEATHSIG
+    except Exception:
+        pass
+
+
+class Proc:
+    """A child process whose stdout lines are collected by a thread."""
+
+    def __init__(self, name: str, argv: list[str], stderr, cwd=None):
+        self.name = name
+        self.argv = argv
+        kw = {}
+        if sys.platform.startswith("linux"):
+            kw["preexec_fn"] = _pdeathsig
+        self.p = subprocess.Popen(argv, stdout=subprocess.PIPE, stderr=stderr, stdin=subprocess.DEVNULL,
+                                  text=True, bufsize=1, cwd=cwd, **kw)
+        self.lines: queue.Queue = queue.Queue()
+        self.all_lines: list[str] = []
+        self._t = threading.Thread(target=self._read, daemon=True)
+        self._t.start()
+
+    @property
+    def pid(self) -> int:
+        return self.p.pid
+
+    def _read(self):
+        for line in self.p.stdout:
+            line = line.rstrip("\n")
+            self.all_lines.append(line)
+            self.lines.put(line)
+        self.lines.put(None)
+
+    def poll(self):
+        return self.p.poll()
+
+    def wait_line(self, prefix: str, timeout: float) -> str:
+        """The next stdout line starting with ``prefix``; SitlError on exit or time-out."""
+        deadline = time.monotonic() + timeout
+        while True:
+            rem = deadline - time.monotonic()
+            if rem <= 0:
+                raise SitlError(f"{self.name} did not print {prefix!r} within {timeout:g} s")
+            try:
+                line = self.lines.get(timeout=min(rem, 0.2))
+            except queue.Empty:
+                continue
+            if line is None:
+                code = self.p.wait()
+                raise SitlError(f"{self.name} exited with code {code} before printing {prefix!r}")
+            if line.startswith(prefix):
+                return line
+
+    def stop(self, timeout: float = 5.0) -> int:
+        """SIGTERM, wait, then SIGKILL. Returns the exit code."""
+        if self.p.poll() is None:
+            try:
+                self.p.send_signal(signal.SIGTERM)
+            except ProcessLookupError:
+                pass
+            try:
+                self.p.wait(timeout)
+            except subprocess.TimeoutExpired:
+                self.p.kill()
+                self.p.wait(5.0)
+        self._t.join(1.0)
+        return self.p.returncode
+
+    def kill(self) -> None:
+        if self.p.poll() is None:
+            self.p.kill()
+            self.p.wait(5.0)
+
+
+class GcsLink:
+    """The orchestrator's ground-station link to the firmware, logged to a .tlog (wall-clock stamps)."""
+
+    def __init__(self, firmware_gcs: tuple[str, int], tlog_path):
+        self.addr = firmware_gcs
+        self.sock = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
+        self.sock.bind((contract.HOST, 0))
+        self.mav = mavlink.MAVLink(None, srcSystem=contract.GCS_SYSID, srcComponent=contract.GCS_COMPID)
+        self.parser = mavlink.MAVLink(None)
+        self.parser.robust_parsing = True
+        self.tlog = open(tlog_path, "wb")
+        self.lock = threading.Lock()
+        self.acks: queue.Queue = queue.Queue()
+        self.heartbeats = 0
+        self.last_status = None
+        self.last_base_mode = 0
+        self.failsafe_seen = False
+        self.statustexts: list[str] = []
+        self.packets = 0
+        self._stop = threading.Event()
+        self._t = threading.Thread(target=self._loop, daemon=True)
+        self._next_hb = 0.0
+        self._t.start()
+
+    def _log(self, data: bytes) -> None:
+        ts = TLOG_TS.pack(int(time.time() * 1e6))
+        with self.lock:
+            if not self.tlog.closed:
+                self.tlog.write(ts + data)
+
+    def send(self, msg) -> None:
+        data = msg.pack(self.mav)
+        try:
+            self.sock.sendto(data, self.addr)
+        except OSError:
+            return
+        self._log(data)
+
+    def _loop(self) -> None:
+        while not self._stop.is_set():
+            now = time.monotonic()
+            if now >= self._next_hb:
+                self._next_hb = now + contract.HEARTBEAT_PERIOD_S
+                self.send(self.mav.heartbeat_encode(mavlink.MAV_TYPE_GCS, mavlink.MAV_AUTOPILOT_INVALID, 0, 0,
+                                                    mavlink.MAV_STATE_ACTIVE, 3))
+            try:
+                r, _, _ = select.select((self.sock,), (), (), 0.05)
+            except (OSError, ValueError):
+                return
+            if not r:
+                continue
+            try:
+                data, _ = self.sock.recvfrom(65536)
+            except OSError:
+                continue
+            msgs = self.parser.parse_buffer(data) or []
+            for m in msgs:
+                self.packets += 1
+                self._log(m.get_msgbuf())
+                t = m.get_type()
+                if t == "HEARTBEAT" and m.get_srcSystem() == contract.FIRMWARE_SYSID:
+                    self.heartbeats += 1
+                    self.last_status = m.system_status
+                    self.last_base_mode = m.base_mode
+                    if m.system_status in (mavlink.MAV_STATE_CRITICAL, mavlink.MAV_STATE_EMERGENCY):
+                        self.failsafe_seen = True
+                elif t == "STATUSTEXT":
+                    text = m.text if isinstance(m.text, str) else m.text.decode("ascii", "replace")
+                    text = text.rstrip("\x00")
+                    self.statustexts.append(text)
+                    if "failsafe" in text.lower():
+                        self.failsafe_seen = True
+                elif t == "COMMAND_ACK":
+                    self.acks.put(m)
+
+    def command(self, cmd: int, *params, timeout: float = 1.0):
+        """Send COMMAND_LONG and wait for its COMMAND_ACK (None on time-out)."""
+        p = list(params) + [0.0] * (7 - len(params))
+        while not self.acks.empty():
+            self.acks.get_nowait()
+        self.send(self.mav.command_long_encode(contract.FIRMWARE_SYSID, contract.FIRMWARE_COMPID, cmd, 0, *p))
+        deadline = time.monotonic() + timeout
+        while time.monotonic() < deadline:
+            try:
+                a = self.acks.get(timeout=max(0.0, deadline - time.monotonic()))
+            except queue.Empty:
+                break
+            if a.command == cmd:
+                return a
+        return None
+
+    def close(self) -> None:
+        self._stop.set()
+        self._t.join(1.0)
+        self.sock.close()
+        with self.lock:
+            self.tlog.close()
+
+
+def _parse_ready(line: str) -> dict:
+    return dict(kv.split("=", 1) for kv in line.split()[1:] if "=" in kv)
+
+
+def default_out_dir(scenario_name: str) -> Path:
+    stamp = datetime.now(timezone.utc).strftime("%Y%m%d-%H%M%S")
+    base = Path("runs") / f"{stamp}-{scenario_name}"
+    p, i = base, 1
+    while p.exists():
+        i += 1
+        p = Path(f"{base}-{i}")
+    return p
+
+
+def resolve_coeffs(opts: SitlOptions, af, out: Path) -> dict[str, Path]:
+    """The coefficient files to fly: ``--coeffs`` or the shipped default designs."""
+    from firmware_model import coeffs as schema
+
+    if opts.coeffs:
+        files = {}
+        for f in opts.coeffs:
+            c = schema.load(f)  # CoefficientFileError (a ValueError) names the problem
+            if c.axis in files:
+                raise SitlError(f"two coefficient files for axis {c.axis}: {files[c.axis]} and {f}")
+            files[c.axis] = Path(f)
+        return files
+    from ..design.pipeline import default_coefficient_files  # lazy: the design stack is heavy
+
+    return {k: Path(v) for k, v in default_coefficient_files(out / "coeffs", airframe=af).items()}
+
+
+def run_sitl(opts: SitlOptions) -> tuple[int, dict]:
+    """Fly one SITL run. Returns ``(exit_code, summary)``; the summary is also in ``summary.json``."""
+    from firmware_model import coeffs as schema
+
+    from ..airframe import load_airframe
+    from ..plant.core import read_csv
+    from .metrics import clean, flight_figures
+    from .plots import plot_flight
+    from .scenario import load_scenario
+
+    log = opts.log or sys.stderr
+
+    def say(msg):
+        if opts.progress:
+            print(f"sitl: {msg}", file=log, flush=True)
+
+    if not 0.0 <= opts.loss_pct < 100.0:
+        raise SitlError(f"--loss must be a percentage in [0, 100), got {opts.loss_pct}")
+    af = load_airframe(opts.airframe)
+    scn = load_scenario(opts.scenario)
+    out = Path(opts.out) if opts.out else default_out_dir(scn.name)
+    out.mkdir(parents=True, exist_ok=True)
+    files = resolve_coeffs(opts, af, out)
+    ctl_info = {}
+    for axis, f in files.items():
+        c = schema.load(f)
+        if abs(c.sample_rate_hz - af.loop_rate_hz) > 1e-9:
+            raise SitlError(f"{f} is designed for {c.sample_rate_hz:g} Hz but the airframe's loop rate is "
+                            f"{af.loop_rate_hz:g} Hz")
+        ctl_info[axis] = {"file": str(f), "sha256": c.sha256, "method": c.method, "order": c.order}
+    if opts.gcs:
+        try:
+            gcs_fwd = contract.parse_address(opts.gcs)
+        except ValueError as e:
+            raise SitlError(f"--gcs: {e}") from None
+    t_run = time.perf_counter()
+    summary: dict = {
+        "schema": "fcsitl.sitl.summary",
+        "schema_version": 1,
+        "ok": False,
+        "error": None,
+        "out": str(out),
+        "mode": "realtime" if opts.realtime else "lockstep",
+        "seed": opts.seed,
+        "loss_pct": opts.loss_pct,
+        "scenario": {"name": scn.name, "source": scn.source, "duration_s": scn.duration_s, "mode": scn.mode},
+        "airframe": af.source,
+        "controllers": ctl_info,
+    }
+    fw = plant = gcs = None
+    fw_err = open(out / "firmware.stderr", "w")
+    code = 1
+    events: list[str] = []
+    try:
+        argv = [sys.executable, "-m", "firmware_model", "--coeffs", ",".join(str(files[a]) for a in files),
+                "--realtime" if opts.realtime else "--lockstep",
+                "--hil", f"{contract.HOST}:0", "--gcs", f"{contract.HOST}:0", "--mode", scn.mode,
+                "--stats-file", str(out / "firmware_stats.json"), "--log", str(out / "firmware.log")]
+        if opts.gcs:
+            argv += ["--gcs-peer", f"{gcs_fwd[0]}:{gcs_fwd[1]}"]
+        fw = Proc("firmware", argv, fw_err)
+        say(f"started firmware (pid {fw.pid})")
+        ready = _parse_ready(fw.wait_line("READY", opts.start_timeout_s))
+        hil_addr = contract.parse_address(ready["hil"])
+        gcs_addr = contract.parse_address(ready["gcs"])
+        gcs = GcsLink(gcs_addr, out / "gcs.tlog")
+        deadline = time.monotonic() + opts.start_timeout_s
+        while gcs.heartbeats == 0:
+            if fw.poll() is not None:
+                raise SitlError(f"firmware exited with code {fw.poll()} before its first HEARTBEAT")
+            if time.monotonic() > deadline:
+                raise SitlError("no HEARTBEAT from the firmware on the GCS link")
+            time.sleep(0.01)
+        say(f"firmware ready: hil {ready['hil']}, gcs {ready['gcs']}, heartbeat received")
+        pargv = [sys.executable, "-m", "fcsitl.plant", "--firmware", f"{hil_addr[0]}:{hil_addr[1]}",
+                 "--firmware-gcs", f"{gcs_addr[0]}:{gcs_addr[1]}", "--scenario", str(opts.scenario),
+                 "--seed", str(opts.seed), "--loss", repr(opts.loss_pct), "--out", str(out),
+                 "--wait-arm", str(opts.start_timeout_s), "--timeout-ms", repr(opts.timeout_ms),
+                 "--rate", repr(af.loop_rate_hz)]
+        if opts.airframe:
+            pargv += ["--airframe", str(opts.airframe)]
+        if opts.realtime:
+            pargv.append("--realtime")
+        if opts.progress:
+            pargv.append("--progress")
+        pargv += opts.extra_plant_args
+        plant = Proc("plant simulator", pargv, None)
+        say(f"started plant simulator (pid {plant.pid})")
+        plant.wait_line("READY", opts.start_timeout_s)
+        plant.wait_line("HOLD", opts.start_timeout_s)
+        # arm (the firmware refuses until its HIL link is healthy)
+        deadline = time.monotonic() + opts.start_timeout_s
+        while True:
+            a = gcs.command(mavlink.MAV_CMD_COMPONENT_ARM_DISARM, 1.0, timeout=0.5)
+            if a is not None and a.result == mavlink.MAV_RESULT_ACCEPTED:
+                break
+            if a is not None and a.result not in (mavlink.MAV_RESULT_TEMPORARILY_REJECTED,):
+                raise SitlError(f"the firmware refused to arm (MAV_RESULT {a.result}): "
+                                f"{gcs.statustexts[-1] if gcs.statustexts else 'no reason given'}")
+            for p in (fw, plant):
+                if p.poll() is not None:
+                    raise SitlError(f"{p.name} died with exit code {p.poll()} before arming")
+            if time.monotonic() > deadline:
+                raise SitlError("arming timed out")
+            time.sleep(0.05)
+        say("armed; flying")
+        limit = opts.flight_timeout_s or max(60.0, scn.duration_s * (3.0 if opts.realtime else 2.0) + 30.0)
+        deadline = time.monotonic() + limit
+        done = None
+        while done is None:
+            try:
+                line = plant.lines.get(timeout=0.1)
+            except queue.Empty:
+                line = ""
+            if line is None:  # plant stdout closed: it exited without DONE
+                break
+            if line.startswith("DONE"):
+                done = _parse_ready(line)
+                break
+            if fw.poll() is not None:
+                events.append(f"firmware died with exit code {fw.poll()} during the flight")
+                break
+            if time.monotonic() > deadline:
+                raise SitlError(f"the flight did not finish within {limit:g} s of wall time")
+        if done is not None:
+            a = gcs.command(mavlink.MAV_CMD_COMPONENT_ARM_DISARM, 0.0, timeout=1.0)
+            if a is None or a.result != mavlink.MAV_RESULT_ACCEPTED:
+                events.append("disarm was not acknowledged")
+            else:
+                say("disarmed")
+            # stop the firmware now, before its link-loss timeout sees the finished plant
+            fcode = fw.stop(10.0)
+        try:
+            pcode = plant.p.wait(30.0)
+        except subprocess.TimeoutExpired:
+            pcode = plant.stop()
+            events.append("plant simulator did not exit after the flight; stopped")
+        plant_died = done is None and not events
+        if pcode != 0:
+            reason = {3: "the firmware never answered", 4: "the firmware stopped answering",
+                      5: "arming timed out"}.get(pcode, "")
+            events.append(f"plant simulator {'died' if pcode < 0 or plant_died else 'failed'} with exit code {pcode}"
+                          + (f" ({reason})" if reason else ""))
+        if plant_died or pcode != 0:
+            # the plant is gone: the firmware must fail safe (link-loss timeout, wall clock)
+            t_wait = time.monotonic() + contract.HIL_LINK_TIMEOUT_S * 4 + 2.0
+            while not gcs.failsafe_seen and time.monotonic() < t_wait and fw.poll() is None:
+                time.sleep(0.05)
+            events.append("firmware entered its link-loss failsafe" if gcs.failsafe_seen
+                          else "firmware did NOT report a failsafe")
+        fcode = fw.stop(10.0)  # no-op when already stopped
+        if fcode not in (0, None):
+            events.append(f"firmware exited with code {fcode}")
+        summary["processes"] = {"plant": {"pid": plant.pid, "exit_code": pcode},
+                                "firmware": {"pid": fw.pid, "exit_code": fcode}}
+        code = 0 if not events else 1
+    except SitlError as e:
+        events.append(str(e))
+        code = 1
+    finally:
+        for p in (plant, fw):
+            if p is not None and p.poll() is None:
+                p.stop(5.0)
+        if gcs is not None:
+            summary["gcs_link"] = {"packets_rx": gcs.packets, "heartbeats": gcs.heartbeats,
+                                   "failsafe_seen": gcs.failsafe_seen, "statustexts": gcs.statustexts[-20:]}
+            gcs.close()
+        fw_err.close()
+
+    # -- figures (from whatever was written) -----------------------------------------------
+    pstats = _read_json(out / "plant_stats.json")
+    fstats = _read_json(out / "firmware_stats.json")
+    csv = out / "plant.csv"
+    if csv.exists():
+        cols, data = read_csv(csv)
+        if len(data):
+            limits = {ax: (af.axis(ax).u_min, af.axis(ax).u_max) for ax in ("pitch", "roll")}
+            summary["axes"] = flight_figures(cols, data, scn, limits, af.loop_rate_hz)
+            try:
+                ctl = ", ".join(f"{a} {i['method']}" for a, i in ctl_info.items())
+                plot_flight(cols, data, out, mode=scn.mode, limits=limits, title=f"SITL {scn.name}: {ctl}")
+            except Exception as e:  # plotting must never hide the flight's result
+                events.append(f"plots failed: {e}")
+    summary["run"] = {
+        "sim_s": pstats.get("sim_s"),
+        "wall_s": pstats.get("wall_s"),
+        "speed_factor": pstats.get("speed_factor"),
+        "cycles": pstats.get("cycles"),
+        "lost_packets": pstats.get("lost_packets"),
+        "resent_packets": pstats.get("resends"),
+        "timeouts": pstats.get("timeouts"),
+        "stepped_on": pstats.get("stepped_on"),
+        "stale_answers": pstats.get("stale"),
+        "setpoints_sent": pstats.get("setpoints_sent"),
+        "hold_keepalives": pstats.get("hold_keepalives"),
+        "failsafes": fstats.get("failsafes"),
+        "firmware_cycles": fstats.get("cycles"),
+        "firmware_overruns": fstats.get("overruns"),
+        "firmware_rejected_sensors": fstats.get("rejected_sensors"),
+        "firmware_comm_errors": fstats.get("comm_errors"),
+        "total_wall_s": time.perf_counter() - t_run,
+    }
+    summary["files"] = {k: str(out / v) for k, v in (
+        ("hil_tlog", "hil.tlog"), ("gcs_tlog", "gcs.tlog"), ("csv", "plant.csv"), ("response_png", "response.png"),
+        ("actuators_png", "actuators.png"), ("plant_stats", "plant_stats.json"),
+        ("firmware_stats", "firmware_stats.json"), ("firmware_log", "firmware.log")) if (out / v).exists()}
+    summary["ok"] = code == 0
+    summary["error"] = "; ".join(events) if events else None
+    summary = clean(summary)
+    tmp = out / "summary.json.tmp"
+    tmp.write_text(json.dumps(summary, indent=1) + "\n")
+    tmp.replace(out / "summary.json")
+    if code == 0:
+        r = summary["run"]
+        say(f"done: {r['sim_s']:.2f} s simulated in {r['wall_s']:.2f} s ({r['speed_factor']:.1f}x), "
+            f"{r['cycles']} cycles, lost {r['lost_packets']}, resent {r['resent_packets']}, "
+            f"failsafes {r['failsafes']}; results in {out}")
+    return code, summary
+
+
+def _read_json(path: Path) -> dict:
+    try:
+        return json.loads(path.read_text())
+    except (OSError, ValueError):
+        return {}

@@ -93,8 +93,10 @@ def _arm(gcs):
 
 
 # ------------------------------------------------------------------------- lockstep
-def test_lockstep_answers_one_for_one(files):
-    with FirmwareProcess(["--coeffs", f"{files['pi_pitch']},{files['pi_roll']}", "--lockstep"]) as fw:
+def test_lockstep_answers_one_for_one(files, tmp_path):
+    stats = tmp_path / "stats.json"
+    with FirmwareProcess(["--coeffs", f"{files['pi_pitch']},{files['pi_roll']}", "--lockstep",
+                          "--stats-file", str(stats)]) as fw:
         sim, gcs = _peers(fw)
         n = 200
         for k in range(n):
@@ -102,6 +104,13 @@ def test_lockstep_answers_one_for_one(files):
             assert m is not None, f"no answer to sensor {k}"
             assert m.flags & contract.FLAG_LOCKSTEP
             assert m.mode & contract.MODE_HIL and not m.mode & contract.MODE_ARMED
+        # attitude first, then the sensor: answered at once with the matching attitude
+        for k in range(n, n + 20):
+            t = 1000 + k * 2500
+            sim.hil_state(t)
+            sim.hil_sensor(t)
+            assert sim.recv("HIL_ACTUATOR_CONTROLS", 5.0, where=lambda m: m.time_usec == t) is not None
+        n += 20
         # a burst of sensors without attitude and without waiting: still exactly one answer each
         t0 = 1000 + n * 2500
         burst = [t0 + k * 2500 for k in range(50)]
@@ -112,8 +121,12 @@ def test_lockstep_answers_one_for_one(files):
         assert len(sim.collect(0.3, "HIL_ACTUATOR_CONTROLS")) == 0  # nothing extra
         sim.close()
         gcs.close()
-    st = fw.proc.returncode
-    assert st == 0
+    assert fw.proc.returncode == 0
+    st = json.loads(stats.read_text())
+    assert st["hil"]["lockstep_answers"] == st["hil"]["actuator_tx"] == n + 50
+    assert st["hil"]["stale_attitude"] == 50  # only the burst lacked attitude
+    assert st["cycles"] == n + 50 and st["overruns"] == 0
+    assert st["jitter_us"]["max"] == 0.0  # sensor time advanced by exactly one period each time
 
 
 def test_wire_outputs_equal_dlsim(files, tmp_path):

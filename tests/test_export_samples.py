@@ -96,6 +96,16 @@ def di3():
     return _doc(A, B, C, D, L, method="di", axis="roll", inputs=("rate_cmd", "rate", "attitude_error"))
 
 
+def lead_lag(strictly_proper=False):
+    """Order-3 SISO lead-lag without poles near 1: the case where float32 SOS is accurate."""
+    p = [0.9, 0.75 * np.exp(0.3j), 0.75 * np.exp(-0.3j)]
+    z = [0.5] if strictly_proper else [0.5, -0.3, 0.2]
+    b, a = sig.zpk2tf(z, p, 0.8)
+    A, B, C, D = sig.tf2ss(np.real(b), np.real(a))
+    L = _observer_gain(A, C, 1.0)
+    return _doc(A, B, C, D, L, method="leadlag", axis="pitch")
+
+
 def static_gain():
     """A pure gain (order 0): the degenerate case of every array."""
     z = np.zeros((0, 0))
@@ -103,20 +113,22 @@ def static_gain():
 
 
 def float32_unstable():
-    """Stable in float64, but its pole 1 − 1e-9 rounds to exactly 1 in float32."""
-    A = np.array([[1.0 - 1e-9, 0.0], [0.0, 0.5]])
-    B = np.array([[1e-3], [1.0]])
-    C = np.array([[1.0, 1.0]])
+    """Stable in float64 (poles 1 − 1e-9 away from the unit circle at ±0.3 rad/sample), but the
+    float32 rounding of its realization moves them outside: float32 cannot hold this controller."""
+    r, th = 1.0 - 1e-9, 0.3
+    A = np.array([[r * np.cos(th), r * np.sin(th)], [-r * np.sin(th), r * np.cos(th)]])
+    B = np.array([[1.0], [0.5]])
+    C = np.array([[1.0, 0.3]])
     D = np.array([[0.0]])
     return _doc(A, B, C, D, None, method="stiff")
 
 
-ALL = {"hinf_like": hinf_like, "stiff22": stiff22, "di3": di3, "static_gain": static_gain}
+ALL = {"hinf_like": hinf_like, "stiff22": stiff22, "di3": di3, "lead_lag": lead_lag, "static_gain": static_gain}
 
 
 def test_samples_pass_the_firmware_loader():
     for name, build in ALL.items():
         c = fc.validate(build(), name)
-        assert c.order == {"hinf_like": 4, "stiff22": 22, "di3": 2, "static_gain": 0}[name]
+        assert c.order == {"hinf_like": 4, "stiff22": 22, "di3": 2, "lead_lag": 3, "static_gain": 0}[name]
     c = fc.validate(float32_unstable(), "float32_unstable")
     assert np.max(np.abs(np.linalg.eigvals(c.A))) < 1.0

@@ -105,7 +105,8 @@ def c_literal(x: float, precision: str) -> str:
     float (the digits identify it uniquely).
     """
     if precision == "float32":
-        v = np.float32(x)
+        with np.errstate(over="ignore"):
+            v = np.float32(x)
         if not np.isfinite(v):
             raise ExportError(f"value {x!r} overflows float32")
         return np.format_float_scientific(v, unique=True, trim="0", exp_digits=2) + "f"

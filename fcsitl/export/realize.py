@@ -206,6 +206,23 @@ def balanced_discrete(A, B, C, D, L) -> StateSpaceRealization:
     n = A.shape[0]
     if n == 0:
         return StateSpaceRealization("balanced", A, B, C, D, L, np.eye(0), "no states", np.zeros(0))
+    # two passes: the Gramians of a badly scaled file realization (companion form, poles near 1)
+    # are themselves inaccurate; the second pass, on the nearly balanced result, corrects that.
+    T1, Ti1, _ = _balancing_transform(A, B, C)
+    T2, Ti2, s = _balancing_transform(Ti1 @ A @ T1, Ti1 @ B, C @ T1)
+    T, Ti = T1 @ T2, Ti2 @ Ti1
+    sign = np.where((C @ T)[0] < 0, -1.0, 1.0)
+    T = T * sign
+    Ti = sign[:, None] * Ti
+    note = (
+        f"balanced (square-root method, two passes): Hankel singular values {s[0]:.3g} .. {s[-1]:.3g}, "
+        f"cond(T) {np.linalg.cond(T):.3g}"
+    )
+    return _transform("balanced", A, B, C, D, L, T, Ti, note, s)
+
+
+def _balancing_transform(A, B, C):
+    """One square-root balancing pass: ``(T, T⁻¹, Hankel singular values)``."""
     Wc = la.solve_discrete_lyapunov(A, B @ B.T)
     Wo = la.solve_discrete_lyapunov(A.T, C.T @ C)
     R = _psd_factor(Wc)
@@ -218,16 +235,7 @@ def balanced_discrete(A, B, C, D, L) -> StateSpaceRealization:
             f"{ratio:.1e} <= {BALANCE_MIN_HSV_RATIO:.0e})"
         )
     r = s**-0.5
-    T = (R @ Vt.T) * r
-    Ti = (U * r).T @ Q.T
-    sign = np.where((C @ T)[0] < 0, -1.0, 1.0)
-    T = T * sign
-    Ti = sign[:, None] * Ti
-    note = (
-        f"balanced (square-root method): Hankel singular values {s[0]:.3g} .. {s[-1]:.3g}, "
-        f"cond(T) {np.linalg.cond(T):.3g}"
-    )
-    return _transform("balanced", A, B, C, D, L, T, Ti, note, s)
+    return (R @ Vt.T) * r, (U * r).T @ Q.T, s
 
 
 def modal_discrete(A, B, C, D, L) -> StateSpaceRealization:

@@ -95,6 +95,16 @@ def main(argv=None) -> int:
         anti_windup=not args.no_anti_windup,
     )
     fw = None
+    stop_early = []
+
+    def on_signal(signum, frame):  # noqa: ARG001
+        if fw is None:
+            stop_early.append(signum)
+        else:
+            fw.request_stop("signal")
+
+    signal.signal(signal.SIGINT, on_signal)
+    signal.signal(signal.SIGTERM, on_signal)
     try:
         fw = Firmware(cfg, log=log)
         fw.open()
@@ -103,12 +113,8 @@ def main(argv=None) -> int:
         if fw is not None:
             fw.close()
         return EXIT_USAGE
-
-    def on_signal(signum, frame):  # noqa: ARG001
+    if stop_early:
         fw.request_stop("signal")
-
-    signal.signal(signal.SIGINT, on_signal)
-    signal.signal(signal.SIGTERM, on_signal)
     h, g = fw.hil_address, fw.gcs_address
     print(f"READY hil={h[0]}:{h[1]} gcs={g[0]}:{g[1]} mode={'lockstep' if cfg.lockstep else 'realtime'} "
           f"rate_hz={fw.rate_hz:g}", flush=True)

@@ -73,6 +73,11 @@ def load_coefficients(path: str, rate_hz: float | None = None):
         c = coeffs_mod.load(path)
     except coeffs_mod.CoefficientFileError as e:
         raise FirmwareError(str(e)) from None
+    if c.u_min < contract.CONTROL_MIN or c.u_max > contract.CONTROL_MAX:
+        raise FirmwareError(
+            f"{path}: actuator limits [{c.u_min:g}, {c.u_max:g}] leave the normalized output range "
+            f"[{contract.CONTROL_MIN:g}, {contract.CONTROL_MAX:g}] of HIL_ACTUATOR_CONTROLS; rescale the controller"
+        )
     if rate_hz is not None and abs(c.sample_rate_hz - rate_hz) > 1e-9 * rate_hz:
         raise FirmwareError(
             f"{path}: sample_rate_hz {c.sample_rate_hz:g} does not match the loop rate {rate_hz:g} Hz; "

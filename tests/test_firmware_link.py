@@ -466,6 +466,9 @@ def test_bad_coefficient_file_is_refused_at_start(tmp_path, files):
     other_rate = _write(tmp_path / "r200.json", pi_doc(rate_hz=200.0, axis="roll"))
     r = _run(["--coeffs", f"{files['pi_pitch']},{other_rate}", "--hil", "127.0.0.1:0", "--gcs", "127.0.0.1:0"])
     assert r.returncode == 2 and "does not match the loop rate" in r.stderr
+    wide = _write(tmp_path / "wide.json", pi_doc(u_max=2.0))
+    r = _run(["--coeffs", wide, "--hil", "127.0.0.1:0", "--gcs", "127.0.0.1:0"])
+    assert r.returncode == 2 and "normalized output range" in r.stderr
 
 
 def test_port_in_use_is_a_clear_error(files):

@@ -6,6 +6,9 @@ Everything is measured in this one process, each against a baseline run here too
 * step cost: ``AxisController.step`` (input vector by name, output, saturation, observer
   anti-windup update) for orders 2, 4, 22, against a bare ``numpy.dot(A, x, out=...)`` of the
   same size; and the whole two-axis ``ControlChain.step`` (outer loop included);
+* lockstep throughput: HIL_SENSOR + HIL_STATE_QUATERNION -> HIL_ACTUATOR_CONTROLS round trips per
+  second with ``python -m firmware_model --lockstep`` as a child process, against the same peer
+  code talking to a bare UDP echo child process;
 * jitter: the firmware's real-time loop (``Firmware._run_realtime``: sockets, MAVLink out,
   telemetry, armed, fed HIL_SENSOR at the loop rate by a thread of this process) at 400 Hz and
   1 kHz, against a bare deadline loop (same select-based wait, no work) at the same rate.
@@ -149,20 +152,73 @@ def firmware_jitter(rate_hz, seconds, tmp):
             "step_p50_us": st["step_us"]["p50"]}
 
 
+ECHO = """
+import socket, sys
+s = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
+s.bind(("127.0.0.1", 0))
+print(s.getsockname()[1], flush=True)
+while True:
+    d, a = s.recvfrom(65536)
+    if len(d) > 9 and d[0] == 0xFD and d[7] == 107:  # echo the HIL_SENSOR (id 107) of each pair
+        s.sendto(d, a)
+"""
+
+
+def lockstep_throughput(n, tmp):
+    """Round trips per second: firmware lockstep vs a bare UDP echo process (same peer code)."""
+    import subprocess
+
+    from firmware_model.testing import FirmwareProcess, Peer
+
+    docs = []
+    for axis, seed in (("pitch", 1), ("roll", 2)):
+        p = Path(tmp) / f"ls_{axis}.json"
+        dump(random_stable_doc(22, 1, seed=seed, axis=axis), p)
+        docs.append(str(p))
+
+    def run(target, match):
+        sim = Peer(target, sysid=contract.SIM_SYSID, compid=contract.SIM_COMPID)
+        t0 = time.perf_counter()
+        for k in range(n):
+            t = (k + 1) * 2500
+            sim.hil_sensor(t, 0.01, 0.02)
+            sim.hil_state(t, 0.0, 0.0)
+            m = sim.recv(match, 5.0)
+            if m is None:
+                raise RuntimeError(f"no answer to exchange {k}")
+        dt = time.perf_counter() - t0
+        sim.close()
+        return n / dt
+
+    echo = subprocess.Popen([sys.executable, "-c", ECHO], stdout=subprocess.PIPE, text=True)
+    try:
+        port = int(echo.stdout.readline())
+        base = run((contract.HOST, port), "HIL_SENSOR")
+    finally:
+        echo.kill()
+        echo.wait(5)
+    with FirmwareProcess(["--coeffs", ",".join(docs), "--lockstep", "--mode", "attitude"]) as fw:
+        fwr = run(fw.hil, "HIL_ACTUATOR_CONTROLS")
+    return {"exchanges": n, "firmware_per_s": fwr, "echo_per_s": base, "ratio": fwr / base,
+            "speed_factor_at_400hz": fwr / 400.0}
+
+
 def main(argv=None):
     ap = argparse.ArgumentParser(description=__doc__.split("\n")[0])
     ap.add_argument("--seconds", type=float, default=3.0, help="duration of each jitter run [s]")
+    ap.add_argument("--exchanges", type=int, default=2000, help="lockstep round trips to time")
     ap.add_argument("--json", action="store_true", help="print one JSON object instead of a table")
     args = ap.parse_args(argv)
     rows, chain = bench_step()
     jit = {}
     with tempfile.TemporaryDirectory() as tmp:
+        ls = lockstep_throughput(args.exchanges, tmp)
         for hz in (400.0, 1000.0):
             base = bare_loop_jitter(hz, args.seconds)
             fwj = firmware_jitter(hz, args.seconds, tmp)
             jit[f"{hz:g}"] = {"firmware": fwj, "bare_loop": base,
                               "ratio_p99": fwj["jitter_p99_us"] / max(base["jitter_p99_us"], 1e-9)}
-    result = {"step": rows, "chain": chain, "jitter": jit, "seconds": args.seconds}
+    result = {"step": rows, "chain": chain, "lockstep": ls, "jitter": jit, "seconds": args.seconds}
     if args.json:
         print(json.dumps(result, indent=1))
         return 0
@@ -172,6 +228,9 @@ def main(argv=None):
         print(f"{r['order']:>5} {r['inputs']:>6} {r['step_us']:8.2f} {r['baseline_dot_us']:7.2f} {r['ratio']:6.1f}")
     print(f"two-axis chain, order 22 each, attitude mode: {chain['chain_two_axes_order22_us']:.2f} µs "
           f"(ratio {chain['ratio']:.1f} to one np.dot)")
+    print(f"\nlockstep round trips ({ls['exchanges']}, order-22 controllers, attitude mode): "
+          f"{ls['firmware_per_s']:.0f}/s vs bare UDP echo {ls['echo_per_s']:.0f}/s, ratio {ls['ratio']:.2f}; "
+          f"= {ls['speed_factor_at_400hz']:.1f}x real time at 400 Hz")
     print(f"\nreal-time period jitter |period - nominal| over {args.seconds:g} s (µs), vs a bare deadline loop")
     print(f"{'rate':>6} {'loop':>9} {'cycles':>7} {'overruns':>8} {'p50':>7} {'p99':>8} {'max':>8}")
     for hz, d in jit.items():

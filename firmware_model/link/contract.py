@@ -68,10 +68,12 @@ HIL_LINK_TIMEOUT_S = 0.5
 LOCKSTEP_ATTITUDE_WAIT_S = 0.02
 #: value every actuator output takes when disarmed or in failsafe [normalized]
 SAFE_OUTPUT = 0.0
+#: range of HIL_ACTUATOR_CONTROLS.controls[]; a coefficient file's actuator limits must lie inside
+CONTROL_MIN, CONTROL_MAX = -1.0, 1.0
 
 # --- GCS link ------------------------------------------------------------------------------
 HEARTBEAT_PERIOD_S = 1.0
-MAX_GCS_PEERS = 8  #: learned ground-station peers kept (oldest dropped beyond this)
+MAX_GCS_PEERS = 16  #: learned ground-station peers kept (oldest dropped beyond this)
 
 #: SERVO_OUTPUT_RAW scaling: servo_us = PWM_CENTER_US + PWM_HALF_RANGE_US * u (u normalized)
 PWM_CENTER_US = 1500

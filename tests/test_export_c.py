@@ -214,3 +214,33 @@ def test_shipped_single_input_controllers_as_sos(tmp_path, capsys):
     rc = main(["export", files[0], "-o", str(tmp_path / "sos32"), "--realization", "sos"])
     err = capsys.readouterr().err
     assert rc == 1 and "refused" in err and "float32" in err
+
+
+@needs_cc
+def test_header_links_from_cpp_and_survives_fma_contraction(tmp_path):
+    """PX4 and ArduPilot modules are C++: the header must be usable from C++ (extern "C"). And a target
+    compiler that fuses multiply-adds (-ffp-contract=fast, -march=native) stays within tolerance."""
+    import shutil
+
+    cxx = shutil.which("c++") or shutil.which("g++") or shutil.which("clang++")
+    c = fc.validate(hinf_like(), "hinf_like.json")
+    (e,) = export_c([c], prefix="hp")
+    write_files(e.files, tmp_path)
+    try:
+        exe = compile_selftest(tmp_path, "hp", CC, extra_flags=("-ffp-contract=fast", "-march=native"))
+    except Exception as err:  # a compiler without these GCC/clang flags
+        pytest.skip(f"compiler does not take -ffp-contract=fast -march=native: {err}")
+    res = run_selftest(exe, "hp")
+    assert res.passed, res.line
+    if cxx is None:
+        pytest.skip("no C++ compiler found: the extern \"C\" check needs one")
+    (tmp_path / "use.cpp").write_text(
+        '#include "hp.h"\nint main() { hp_state_t s; hp_init(&s); float e = 0.1f;\n'
+        "  return hp_step(&s, &e) > HP_U_MAX; }\n"
+    )
+    r = subprocess.run([CC, *CFLAGS, "-c", "hp.c", "-o", "hp.o"], cwd=tmp_path, capture_output=True, text=True)
+    assert r.returncode == 0 and not r.stderr, r.stderr
+    r = subprocess.run([cxx, "-std=c++11", "-Wall", "-Wextra", "-Werror", "-pedantic", "-O2", "use.cpp", "hp.o", "-o", "use"],
+                       cwd=tmp_path, capture_output=True, text=True)
+    assert r.returncode == 0 and not r.stderr, r.stderr
+    assert subprocess.run([str(tmp_path / "use")]).returncode == 0

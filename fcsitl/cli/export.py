@@ -73,12 +73,13 @@ def register(sub) -> None:
 
 
 def _table(rows) -> str:
-    head = ("name", "realization", "order", "precision", "max|du|", "tol", "freq err", "C self-test")
+    head = ("name", "realization", "order", "inputs", "precision", "sat steps", "max|du|", "tol", "freq err", "C self-test")
     lines = [head]
     for r in rows:
         st = r.get("selftest")
         lines.append((
-            r["name"], r["realization"], str(r["order"]), r["precision"], f"{r['max_err_u']:.2e}",
+            r["name"], r["realization"], str(r["order"]), str(len(r["inputs"])), r["precision"],
+            f"{r['selftest_saturated']}/{r['selftest_steps']}", f"{r['max_err_u']:.2e}",
             f"{r['tol_u']:.1e}", f"{r['freq_rel_err']:.1e}",
             "-" if st is None else f"{st['max_err_u']:.2e} {'PASS' if st['passed'] else 'FAIL'}",
         ))

@@ -314,6 +314,7 @@ def render_header(u: CUnit) -> str:
             f"}} {N}_state_t;\n\n"
         )
     out += (
+        f"#ifdef __cplusplus\nextern \"C\" {{ /* {N}.c is C; PX4 and ArduPilot modules are C++ */\n#endif\n\n"
         f"/* Zero the state. Call before the first step. */\n"
         f"void {N}_init({N}_state_t *s);\n"
         f"/* Zero the state again (e.g. on mode switch or arming). */\n"
@@ -327,6 +328,7 @@ def render_header(u: CUnit) -> str:
         f"/* One control cycle: output, saturate to [{M}_U_MIN, {M}_U_MAX], update; returns the saturated\n"
         f"   command. */\n"
         f"{t} {N}_step({N}_state_t *s, const {t} *in);\n\n"
+        "#ifdef __cplusplus\n}\n#endif\n\n"
         f"#endif /* {guard} */\n"
     )
     return out

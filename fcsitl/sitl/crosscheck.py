@@ -48,7 +48,9 @@ def linear_rate_response(coeffs, axis, r: np.ndarray, d: np.ndarray | None = Non
         G = nominal_plant(axis)
     Gd = ct.sample_system(G, coeffs.dt, method="zoh")
     Ap, Bp, Cp = (np.asarray(M, float) for M in (Gd.A, Gd.B, Gd.C))
-    A, B, C, D = coeffs.A, coeffs.B, coeffs.C, coeffs.D
+    Cp = Cp[0]
+    A, B = coeffs.A, coeffs.B
+    C, D = coeffs.C.reshape(-1), coeffs.D.reshape(-1)
     n = len(r)
     d = np.zeros(n) if d is None else np.asarray(d, float)
     xp = np.zeros(Ap.shape[0])
@@ -61,7 +63,7 @@ def linear_rate_response(coeffs, axis, r: np.ndarray, d: np.ndarray | None = Non
         vals = {"rate_error": r[k] - yk, "rate_cmd": r[k], "rate": yk}
         for i, nm in enumerate(names):
             sig[i] = vals[nm]
-        uk = float(C @ xk + D @ sig) if A.shape[0] else float(D @ sig)
+        uk = float(C @ xk + D @ sig)
         if A.shape[0]:
             xk = A @ xk + B @ sig
         xp = Ap @ xp + Bp[:, 0] * uk

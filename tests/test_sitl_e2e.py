@@ -1,0 +1,235 @@
+"""``fcsitl sitl`` end to end with the real firmware runtime and the plant simulator.
+
+Each test starts the two processes through the CLI (as a user would) on free ports; the
+orchestrator stops them in ``finally`` and the tests check that no process is left.
+"""
+
+from __future__ import annotations
+
+import json
+import os
+import signal
+import subprocess
+import sys
+import time
+
+import numpy as np
+import pytest
+
+os.environ.setdefault("MAVLINK20", "1")
+from pymavlink import mavutil  # noqa: E402
+
+from fcsitl.airframe import load_airframe  # noqa: E402
+from fcsitl.plant.core import read_csv  # noqa: E402
+from fcsitl.sitl.crosscheck import linear_rate_response  # noqa: E402
+from fcsitl.sitl.scenario import loads_scenario, setpoint_table  # noqa: E402
+from firmware_model import coeffs as schema  # noqa: E402
+
+SHORT = """
+[scenario]
+name = "short"
+duration_s = {dur}
+mode = "rate"
+[noise]
+gyro_std_rad_s = {noise}
+gyro_bias_rad_s = {{ pitch = 0.001, roll = -0.001 }}
+[plant]
+servo = "{servo}"
+[[events]]
+time_s = 0.2
+axis = "both"
+kind = "step"
+amplitude = {amp}
+[[events]]
+time_s = 1.8
+axis = "both"
+kind = "step"
+amplitude = -{amp}
+[[events]]
+time_s = 3.2
+axis = "both"
+kind = "disturbance_step"
+amplitude = {dist}
+"""
+TURB = """
+[[events]]
+time_s = 0.5
+axis = "roll"
+kind = "turbulence"
+amplitude = 0.02
+duration_s = 0.5
+bandwidth_rad_s = 8.0
+"""
+
+
+def scenario(tmp_path, name="s.toml", dur=4.5, noise=0.0, servo="first_order", amp=0.2, dist=0.1, extra=""):
+    p = tmp_path / name
+    p.write_text(SHORT.format(dur=dur, noise=noise, servo=servo, amp=amp, dist=dist) + extra)
+    return p
+
+
+@pytest.fixture(scope="module")
+def coeffs(tmp_path_factory):
+    from fcsitl.design.pipeline import default_coefficient_files
+
+    files = default_coefficient_files(tmp_path_factory.mktemp("coeffs"))
+    return f"{files['pitch']},{files['roll']}"
+
+
+def sitl(*args, timeout=120):
+    argv = [sys.executable, "-m", "fcsitl", "sitl", "--quiet", "--json", *map(str, args)]
+    p = subprocess.run(argv, capture_output=True, text=True, timeout=timeout)
+    summary = json.loads(p.stdout) if p.stdout.strip().startswith("{") else None
+    return p.returncode, summary, p.stderr
+
+
+def gone(pid: int) -> bool:
+    try:
+        os.kill(pid, 0)
+    except ProcessLookupError:
+        return True
+    # a zombie not yet reaped by a dead parent still answers kill(0); check its state
+    try:
+        with open(f"/proc/{pid}/stat") as f:
+            return f.read().split(")")[-1].split()[0] == "Z"
+    except OSError:
+        return True
+
+
+def assert_no_orphans(summary):
+    for name, info in summary.get("processes", {}).items():
+        assert gone(info["pid"]), f"{name} (pid {info['pid']}) still running"
+
+
+def tlog_counts(path):
+    m = mavutil.mavlink_connection(str(path), dialect="common")
+    counts = {}
+    while True:
+        msg = m.recv_match()
+        if msg is None:
+            break
+        counts[msg.get_type()] = counts.get(msg.get_type(), 0) + 1
+    return counts
+
+
+def test_default_controllers_end_to_end(tmp_path):
+    """No --coeffs: the shipped default H-infinity pair is designed/loaded and flown."""
+    out = tmp_path / "run"
+    code, s, err = sitl("--scenario", scenario(tmp_path), "--out", out)
+    assert code == 0, err
+    assert s["ok"] and s["error"] is None
+    assert {c["method"] for c in s["controllers"].values()} == {"hinf"}
+    n = 1800
+    r = s["run"]
+    assert r["cycles"] == n and r["firmware_cycles"] == n
+    assert r["lost_packets"] == 0 and r["resent_packets"] == 0 and r["stepped_on"] == 0
+    assert r["failsafes"] == 0 and r["sim_s"] == pytest.approx(4.5) and r["speed_factor"] > 1
+    for ax in ("pitch", "roll"):
+        f = s["axes"][ax]
+        assert f["step"]["overshoot_pct"] is not None and f["iae"] > 0 and f["peak_actuator"] > 0
+        assert abs(f["step"]["final_error"]) < 0.02 * 0.2  # settled on the 0.2 rad/s step (2 % band)
+        assert f["disturbance"]["peak_deviation"] == pytest.approx(0.1, abs=0.02)
+    for png in ("response.png", "actuators.png"):
+        assert (out / png).read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
+    cols, data = read_csv(out / "plant.csv")
+    assert data.shape[0] == n and "rate_pitch" in cols
+    # the .tlog files parse with pymavlink
+    hil = tlog_counts(out / "hil.tlog")
+    assert hil["HIL_SENSOR"] == n and hil["HIL_STATE_QUATERNION"] == n and hil["HIL_ACTUATOR_CONTROLS"] == n
+    assert hil["SET_ATTITUDE_TARGET"] == r["setpoints_sent"]
+    gcs = tlog_counts(out / "gcs.tlog")
+    assert gcs["HEARTBEAT"] >= 2 and gcs["COMMAND_ACK"] >= 2  # arm and disarm acknowledged
+    assert json.loads((out / "summary.json").read_text()) == s
+    assert_no_orphans(s)
+
+
+def test_lockstep_is_deterministic(tmp_path, coeffs):
+    scn = scenario(tmp_path, noise=0.003, extra=TURB)
+    outs = []
+    for i in range(2):
+        out = tmp_path / f"run{i}"
+        code, s, err = sitl("--coeffs", coeffs, "--scenario", scn, "--seed", 11, "--out", out)
+        assert code == 0, err
+        assert s["run"]["hold_keepalives"] == 0  # else the keep-alives would differ between runs
+        outs.append(out)
+        assert_no_orphans(s)
+    a, b = outs
+    assert (a / "hil.tlog").read_bytes() == (b / "hil.tlog").read_bytes()
+    assert (a / "plant.csv").read_bytes() == (b / "plant.csv").read_bytes()
+    _, d = read_csv(a / "plant.csv")
+    assert np.std(d[:, 6] - d[:, 4]) > 0.002  # gyro noise is there (the runs are not trivially equal)
+
+
+def test_packet_loss_completes_and_is_counted(tmp_path, coeffs):
+    code, s, err = sitl("--coeffs", coeffs, "--scenario", scenario(tmp_path), "--loss", 5, "--timeout-ms", 5,
+                        "--seed", 2, "--out", tmp_path / "run")
+    assert code == 0, err
+    r = s["run"]
+    assert r["cycles"] == 1800
+    assert r["lost_packets"] > 10 and r["resent_packets"] > 10
+    assert s["axes"]["pitch"]["step"]["final_error"] is not None
+    assert_no_orphans(s)
+
+
+def test_plant_killed_mid_flight_fails_safe_and_is_reported(tmp_path, coeffs):
+    out = tmp_path / "run"
+    argv = [sys.executable, "-m", "fcsitl", "sitl", "--coeffs", coeffs, "--out", str(out),
+            "--scenario", str(scenario(tmp_path, dur=120.0))]
+    p = subprocess.Popen(argv, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+    plant_pid = None
+    try:
+        deadline = time.monotonic() + 60
+        for line in p.stderr:
+            if "started plant simulator (pid" in line:
+                plant_pid = int(line.split("pid")[1].strip(" )\n"))
+            if plant_pid and line.startswith("plant: t ="):  # the flight is under way
+                os.kill(plant_pid, signal.SIGKILL)
+                break
+            assert time.monotonic() < deadline
+        _, rest = p.communicate(timeout=60)
+    finally:
+        if p.poll() is None:
+            p.kill()
+            p.wait()
+    assert plant_pid is not None
+    assert p.returncode == 1
+    assert "plant simulator died with exit code -9" in rest
+    assert "firmware entered its link-loss failsafe" in rest
+    s = json.loads((out / "summary.json").read_text())
+    assert not s["ok"] and s["run"]["failsafes"] >= 1
+    assert s["processes"]["plant"]["exit_code"] == -9 and s["processes"]["firmware"]["exit_code"] == 0
+    assert_no_orphans(s)
+
+
+def test_malformed_scenario_is_refused(tmp_path):
+    bad = tmp_path / "bad.toml"
+    bad.write_text("[scenario]\nname = 'x'\nduration_s = 1.0\n[[events]]\ntime_s = 0.1\naxis = 'pitch'\n"
+                   "kind = 'step'\namplitude = 0.1\nwidth = 3\n")
+    p = subprocess.run([sys.executable, "-m", "fcsitl", "sitl", "--scenario", str(bad), "--out", str(tmp_path / "o")],
+                       capture_output=True, text=True, timeout=60)
+    assert p.returncode == 1
+    assert "events[0].width" in p.stderr and "Traceback" not in p.stderr
+    assert len(p.stderr.strip().splitlines()) == 1
+
+
+def test_nominal_response_matches_linear_closed_loop(tmp_path, coeffs):
+    """Same discrete controller, same plant (ZOH, ideal servo), no noise: within 1 % of the step."""
+    amp = 0.05
+    scn_path = scenario(tmp_path, servo="ideal", amp=amp, dist=0.0)
+    scn_path.write_text(scn_path.read_text().replace("gyro_bias_rad_s = { pitch = 0.001, roll = -0.001 }",
+                                                     "gyro_bias_rad_s = 0.0"))
+    out = tmp_path / "run"
+    code, s, err = sitl("--coeffs", coeffs, "--scenario", scn_path, "--out", out)
+    assert code == 0, err
+    cols, data = read_csv(out / "plant.csv")
+    scn = loads_scenario(scn_path.read_text())
+    af = load_airframe()
+    r = setpoint_table(scn, af.loop_rate_hz)
+    for j, ax in enumerate(("roll", "pitch")):
+        c = schema.load(s["controllers"][ax]["file"])
+        lin = linear_rate_response(c, af.axis(ax), r[:, j])
+        y = data[:, cols.index(f"rate_{ax}")]
+        assert len(y) == len(lin["y"])
+        assert np.max(y) > 0.9 * amp  # a real response, not two zeros
+        err_max = np.max(np.abs(y - lin["y"]))
+        assert err_max <= 0.01 * amp, f"{ax}: max deviation {err_max:.3g} > 1 % of {amp}"

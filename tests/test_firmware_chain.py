@@ -367,3 +367,34 @@ def test_decoder_counts_and_survives_garbage():
         d.decode(blob)
     assert [m.get_type() for m in d.decode(good + good)] == ["PARAM_REQUEST_LIST"] * 2
     assert d.errors > 2000 * 0.5
+
+
+def test_step_reuses_preallocated_buffers_when_saturating():
+    """The cycle works in preallocated arrays: the two state buffers ping-pong, none is replaced."""
+    n = 22
+    c = validate(coeff_doc(0.5 * np.eye(n), np.full((n, 1), 0.1), np.full((1, n), 0.01), [[1.0]],
+                           L=np.full((n, 1), 0.01)))
+    ac = AxisController(c)
+    ctrl = ac.ctrl
+    bufs = {id(ctrl.x), id(ctrl._ax), id(ctrl._be), id(ac.e)}
+    sig = np.zeros(len(SIGNALS))
+    sig[0] = 1e3  # far beyond the limits: every step saturates and uses the anti-windup path
+    for _ in range(101):
+        assert abs(ac.step(sig)) == 1.0
+    assert {id(ctrl.x), id(ctrl._ax), id(ctrl._be), id(ac.e)} == bufs
+
+
+def test_firmware_model_never_imports_fcsitl():
+    import ast
+    from pathlib import Path
+
+    root = Path(__file__).resolve().parents[1] / "firmware_model"
+    for f in root.rglob("*.py"):
+        tree = ast.parse(f.read_text())
+        for node in ast.walk(tree):
+            names = []
+            if isinstance(node, ast.Import):
+                names = [a.name for a in node.names]
+            elif isinstance(node, ast.ImportFrom) and node.level == 0:
+                names = [node.module or ""]
+            assert not any(n == "fcsitl" or n.startswith("fcsitl.") for n in names), f"{f} imports fcsitl"

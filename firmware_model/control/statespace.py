@@ -74,7 +74,8 @@ class StateSpaceController:
         self._ax += self._be
         d = u_applied - v
         if d != 0.0:
-            self._ax += self.L * d
+            np.multiply(self.L, d, out=self._be)  # _be is free again: no temporary array
+            self._ax += self._be
         self.x, self._ax = self._ax, self.x
 
     def step(self, e) -> float:

@@ -85,6 +85,7 @@ class Accuracy:
     spectral_radius_aw: float
     steps: int
     saturated: int
+    has_anti_windup: bool = True
 
     def problems(self) -> list[str]:
         """Human-readable list of failed checks (empty when the export is acceptable)."""
@@ -94,7 +95,7 @@ class Accuracy:
                 f"{self.precision} realization is unstable: spectral radius of the rounded state matrix "
                 f"{self.spectral_radius:.9f} >= 1"
             )
-        if not self.spectral_radius_aw < 1.0:
+        if self.has_anti_windup and not self.spectral_radius_aw < 1.0:
             out.append(
                 f"{self.precision} anti-windup loop is unstable: spectral radius of the rounded A - L C "
                 f"{self.spectral_radius_aw:.9f} >= 1"
@@ -346,7 +347,7 @@ def assess(coeffs, seq: TestSequence, precision: str, *, ss: StateSpaceRealizati
     tol_freq = max(TOL_FREQ[precision], exactness_tol(coeffs.A))
     return Accuracy(
         precision, err_u, err_v, tol_u, rel_freq_error(H_ref, H, FREQ_FLOOR), tol_freq,
-        rho, rho_aw, len(seq.u), seq.saturated,
+        rho, rho_aw, len(seq.u), seq.saturated, bool(np.any(coeffs.L != 0.0)),
     )
 
 

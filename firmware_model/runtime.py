@@ -400,7 +400,7 @@ class Firmware:
         else:
             self.rejected_sensors += 1
         if self.pending is not None and self.pending[0] == m.time_usec:
-            self._answer(stale=False)
+            self._answer(stale=self.att_time_us != m.time_usec)  # a rejected attitude: the last one
 
     def _needs_attitude(self) -> bool:
         return self.params.get("FLT_MODE") == MODE_ATTITUDE or self.chain.needs_attitude or self.have_ext
@@ -798,8 +798,17 @@ class Firmware:
                 if hz <= 0:
                     self.stream_due[mid] = now + 0.5
                     continue
-                self.stream_due[mid] = now + 1.0 / hz
+                iv = 1.0 / hz
+                # keep the average rate; after a long stall restart instead of bursting
+                self.stream_due[mid] = due + iv if now - due < iv else now + iv
                 self.send_message(mid)
+
+    def _idle_timeout(self, cap: float) -> float:
+        """Time [s] until the next housekeeping item is due (at most ``cap``)."""
+        if not self.gcs_peers and not self.static_peers:
+            return cap
+        nxt = min(self.next_heartbeat, min(self.stream_due.values()))
+        return max(0.0, min(cap, nxt - time.monotonic()))
 
     # ------------------------------------------------------------------ loops
     def request_stop(self, reason: str = "signal") -> None:
@@ -817,7 +826,7 @@ class Firmware:
     def _run_lockstep(self) -> None:
         wait = contract.LOCKSTEP_ATTITUDE_WAIT_S
         while self.stop_reason is None:
-            timeout = 0.02
+            timeout = self._idle_timeout(0.02)
             if self.pending is not None:
                 timeout = max(0.0, min(timeout, self.pending[2] + wait - time.monotonic()))
             self.poll_io(timeout)

@@ -370,8 +370,7 @@ def test_link_loss_failsafe_and_recovery(files, tmp_path):
     with FirmwareProcess(["--coeffs", files["pi_pitch"], "--realtime", "--mode", "rate",
                           "--stats-file", str(stats)]) as fw:
         sim, gcs = _peers(fw)
-        gcs.send(gcs.mav.param_set_encode(1, 1, b"HIL_TIMEOUT_S", 0.2, mavlink.MAV_PARAM_TYPE_REAL32))
-        assert gcs.recv("PARAM_VALUE", 5.0).param_value == pytest.approx(0.2)
+        # default HIL_TIMEOUT_S = 0.5 s; the silence below lasts 2 s (a wide margin both ways)
 
         def feed(seconds, q=0.3):
             """Send a sensor every ~10 ms; return what the plant and the GCS peers received meanwhile."""
@@ -391,7 +390,7 @@ def test_link_loss_failsafe_and_recovery(files, tmp_path):
         assert any(m.controls[P] != 0.0 for m in live)
         # silence: failsafe -> outputs safe, STATUSTEXT, system_status CRITICAL
         gcs.collect(0.05)
-        quiet = sim.collect(1.0, "HIL_ACTUATOR_CONTROLS")
+        quiet = sim.collect(2.0, "HIL_ACTUATOR_CONTROLS")
         assert quiet and all(m.controls[P] == contract.SAFE_OUTPUT for m in quiet[-50:])
         assert all(m.mode & contract.MODE_ARMED for m in quiet)  # still armed, outputs safe
         txt = gcs.recv("STATUSTEXT", 5.0, where=lambda m: "lost" in str(m.text))

@@ -1,0 +1,745 @@
+"""Structured singular value µ: bounds at one frequency and over frequency.
+
+Block structures
+----------------
+A structure is a sequence of :class:`Block`. Block ``i`` is a perturbation ``Δ_i`` of size
+``rows × cols`` (MATLAB ``mussv`` convention: ``[-1 0]`` real scalar, ``[1 0]`` complex scalar,
+``[r c]`` full complex ``r × c`` block). ``Δ = diag(Δ_1, ..., Δ_m)`` is ``Σrows × Σcols`` and
+the matrix ``M`` it closes a loop with is ``Σcols × Σrows`` (so ``M Δ`` is square); ``µ(M)`` is
+``1 / min{σ̄(Δ) : det(I - M Δ) = 0}``.
+
+* :data:`RS_BLOCKS` — the three real parameters ``(δm, δc, δk)`` of the thesis.
+* :data:`RP_BLOCKS` — those plus the full complex performance block ``1 × 2`` that maps the
+  performance outputs ``[e_p, e_u]`` back to the disturbance input ``d``.
+
+Methods
+-------
+Upper bound: SLICOT ``AB13MD`` (Fan, Tits & Doyle 1991, mixed real/complex D-G scaling) through
+slycot. AB13MD needs square full blocks; a non-square ``r × c`` block is padded to
+``s × s`` (``s = max(r, c)``) by adding ``s - c`` zero rows (or ``s - r`` zero columns) to ``M``
+at that block's position. The padded ``M`` has the same µ: a padded ``Δ_i`` only acts through
+its top-left ``r × c`` corner, whose norm is at most that of the padded block, and any
+``r × c`` block extends to the padded size with zeros at equal norm.
+
+Lower bound: Young & Doyle's power iteration for mixed µ (real scalars, complex scalars, full
+blocks) from several starts, each candidate turned into a structured ``Δ`` with
+``det(I - M Δ) = 0`` (checked), optionally polished by a worst-case-gain search over the real
+parameters (:func:`mu_lower` ``polish=True``). For a rank-one ``M`` with only real scalar
+blocks µ is known in closed form (:func:`mu_real_rank_one`); the thesis's ``M11`` is rank one
+(the three parameters enter the plant through one channel), so its robust-stability µ is exact.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Callable, Sequence
+from dataclasses import dataclass
+
+import control as ct
+import numpy as np
+import slycot
+
+from ..errors import FcsitlError
+
+__all__ = [
+    "Block",
+    "RS_BLOCKS",
+    "RP_BLOCKS",
+    "parse_blocks",
+    "mu_upper",
+    "mu_lower",
+    "mu_bounds",
+    "mu_real_rank_one",
+    "det_check",
+    "frequency_response",
+    "mu_sweep",
+    "refine_peak",
+]
+
+
+@dataclass(frozen=True)
+class Block:
+    """One uncertainty block ``Δ_i`` of size ``rows × cols``.
+
+    ``kind`` is ``'real'`` (real scalar, 1×1), ``'complex'`` (complex scalar, 1×1) or
+    ``'full'`` (full complex ``rows × cols``).
+    """
+
+    kind: str
+    rows: int = 1
+    cols: int = 1
+
+    def __post_init__(self):
+        if self.kind not in ("real", "complex", "full"):
+            raise FcsitlError(f"block kind must be 'real', 'complex' or 'full', got {self.kind!r}")
+        if self.rows < 1 or self.cols < 1:
+            raise FcsitlError(f"block size must be positive, got {self.rows}x{self.cols}")
+        if self.kind in ("real", "complex") and (self.rows, self.cols) != (1, 1):
+            raise FcsitlError(
+                f"{self.kind} scalar blocks are 1x1 (repeated scalars are not supported), got {self.rows}x{self.cols}"
+            )
+
+
+RS_BLOCKS = (Block("real"), Block("real"), Block("real"))
+RP_BLOCKS = RS_BLOCKS + (Block("full", 1, 2),)
+
+
+def parse_blocks(blocks) -> tuple[Block, ...]:
+    """Accept :class:`Block` objects or MATLAB-style rows ``[-1, 0]``, ``[1, 0]``, ``[r, c]``."""
+    out = []
+    for b in blocks:
+        if isinstance(b, Block):
+            out.append(b)
+            continue
+        try:
+            r, c = (int(x) for x in b)
+        except (TypeError, ValueError):
+            raise FcsitlError(f"cannot read block {b!r}: give a Block or a pair like [-1, 0], [1, 0], [1, 2]") from None
+        if r == -1 and c == 0:
+            out.append(Block("real"))
+        elif r == 1 and c == 0:
+            out.append(Block("complex"))
+        elif r < -1 and c == 0:
+            raise FcsitlError(f"repeated real scalar blocks ({b!r}) are not supported; list them as separate [-1, 0]")
+        elif r > 0 and c > 0:
+            out.append(Block("full", r, c))
+        else:
+            raise FcsitlError(f"cannot read block {b!r}: use [-1, 0] (real), [1, 0] (complex) or [r, c] with r, c > 0")
+    if not out:
+        raise FcsitlError("the block structure is empty")
+    return tuple(out)
+
+
+def _complexified(blocks: Sequence[Block]) -> tuple[Block, ...]:
+    return tuple(Block("complex") if b.kind == "real" else b for b in blocks)
+
+
+def _check_shape(M: np.ndarray, blocks: Sequence[Block]):
+    nr = sum(b.cols for b in blocks)  # rows of M = inputs of Δ
+    nc = sum(b.rows for b in blocks)
+    if M.shape[-2:] != (nr, nc):
+        raise FcsitlError(
+            f"M is {M.shape[-2]}x{M.shape[-1]} but the block structure needs {nr}x{nc} "
+            f"(rows = sum of block columns, columns = sum of block rows)"
+        )
+
+
+@dataclass(frozen=True)
+class _Layout:
+    """Index bookkeeping between the original M and AB13MD's padded square matrix."""
+
+    row_idx: tuple  # per block, rows of M it reads (Δ inputs)
+    col_idx: tuple  # per block, columns of M it feeds (Δ outputs)
+    pad_start: tuple  # per block, start in the padded matrix
+    pad_size: tuple
+    n: int
+    nblock: np.ndarray
+    itype: np.ndarray
+
+
+def _layout(blocks: Sequence[Block]) -> _Layout:
+    row_idx, col_idx, pstart, psize = [], [], [], []
+    r0 = c0 = p0 = 0
+    nblock, itype = [], []
+    for b in blocks:
+        row_idx.append(np.arange(r0, r0 + b.cols))
+        col_idx.append(np.arange(c0, c0 + b.rows))
+        s = max(b.rows, b.cols)
+        pstart.append(p0)
+        psize.append(s)
+        nblock.append(s)
+        itype.append(1 if b.kind == "real" else 2)
+        r0 += b.cols
+        c0 += b.rows
+        p0 += s
+    return _Layout(tuple(row_idx), tuple(col_idx), tuple(pstart), tuple(psize), p0,
+                   np.array(nblock, dtype=int), np.array(itype, dtype=int))
+
+
+def _pad(M: np.ndarray, lay: _Layout) -> np.ndarray:
+    """Square padded matrix with the same µ (zero rows/columns for non-square full blocks)."""
+    Z = np.zeros((lay.n, lay.n), dtype=complex)
+    for i, ri in enumerate(lay.row_idx):
+        pi = lay.pad_start[i]
+        for j, cj in enumerate(lay.col_idx):
+            pj = lay.pad_start[j]
+            Z[pi:pi + len(ri), pj:pj + len(cj)] = M[np.ix_(ri, cj)]
+    return Z
+
+
+@dataclass(frozen=True)
+class MuUpper:
+    """Upper bound and its scalings.
+
+    ``d`` holds one positive scaling per block (normalized so the last block has 1); with
+    ``Dl = diag(d_i I_{cols_i})`` (on M's rows) and ``Dr = diag(d_i I_{rows_i})`` (on M's
+    columns), ``σ̄(Dl M Dr⁻¹) ≤ value`` when every block is complex. ``g`` holds the G scaling
+    per real block (zeros elsewhere), as in AB13MD:
+    ``Mᴴ D² M + j(G M - Mᴴ G) - value² D² ⪯ 0`` on the padded matrix.
+    """
+
+    value: float
+    d: np.ndarray
+    g: np.ndarray
+    dl: np.ndarray
+    dr: np.ndarray
+
+
+def mu_upper(M, blocks=RP_BLOCKS) -> MuUpper:
+    """µ upper bound of a constant complex matrix with D (and G) scalings (SLICOT AB13MD).
+
+    Parameters
+    ----------
+    M : (Σcols, Σrows) array_like, complex
+        The matrix (e.g. a closed-loop frequency response at one frequency).
+    blocks : sequence of Block or MATLAB-style rows
+        The structure of Δ (see module docstring).
+
+    Returns
+    -------
+    MuUpper
+
+    Notes
+    -----
+    AB13MD's warm start (its ``x`` argument) is not used: with slycot 0.7.1 a warm-started call
+    on our RP matrices did not return (observed, 2026-12-12), so every call starts cold.
+    """
+    blocks = parse_blocks(blocks)
+    M = np.asarray(M, dtype=complex)
+    if M.ndim != 2:
+        raise FcsitlError("mu_upper takes one matrix; use mu_sweep for a frequency response")
+    _check_shape(M, blocks)
+    if not np.all(np.isfinite(M)):
+        return MuUpper(np.inf, np.ones(len(blocks)), np.zeros(len(blocks)), np.ones(M.shape[0]), np.ones(M.shape[1]))
+    lay = _layout(blocks)
+    Z = _pad(M, lay)
+    if lay.n == 1 and lay.itype[0] == 1:
+        # AB13MD returns 0 for one real scalar; µ is |z| if z is real, else 0
+        z = Z[0, 0]
+        val = abs(z.real) if abs(z.imag) <= 1e-12 * max(abs(z), 1e-300) else 0.0
+        return MuUpper(val, np.ones(1), np.zeros(1), np.ones(1), np.ones(1))
+    try:
+        mu, d, g, _ = slycot.ab13md(Z, lay.nblock, lay.itype)
+    except Exception as e:  # SlycotArithmeticError and friends
+        raise FcsitlError(f"AB13MD failed on this matrix ({e}); check M for Inf/NaN or a degenerate structure") from None
+    dblk = np.array([d[p] for p in lay.pad_start])
+    gblk = np.array([g[p] if blocks[i].kind == "real" else 0.0 for i, p in enumerate(lay.pad_start)])
+    dblk = dblk / dblk[-1]
+    gblk = gblk / (np.array([d[p] for p in lay.pad_start])[-1] ** 2)
+    dl = np.concatenate([np.full(b.cols, dblk[i]) for i, b in enumerate(blocks)])
+    dr = np.concatenate([np.full(b.rows, dblk[i]) for i, b in enumerate(blocks)])
+    return MuUpper(float(mu), dblk, gblk, dl, dr)
+
+
+# ----------------------------------------------------------------------------------------------
+# lower bound
+
+
+def det_check(M, Delta) -> float:
+    """``|det(I - M Δ)|``: zero (to rounding) when Δ destabilizes."""
+    M = np.asarray(M, dtype=complex)
+    Delta = np.asarray(Delta, dtype=complex)
+    return float(abs(np.linalg.det(np.eye(M.shape[0]) - M @ Delta)))
+
+
+def _assemble(blocks, parts) -> np.ndarray:
+    """Block-diagonal Δ (Σrows × Σcols) from per-block matrices."""
+    nr = sum(b.rows for b in blocks)
+    nc = sum(b.cols for b in blocks)
+    D = np.zeros((nr, nc), dtype=complex)
+    r = c = 0
+    for b, P in zip(blocks, parts):
+        D[r:r + b.rows, c:c + b.cols] = P
+        r += b.rows
+        c += b.cols
+    return D
+
+
+def _delta_from_q(Mf, blocks, Q, lay):
+    """For each unit-ball structured Q (padded, (nf, n, n)), Δ = Q/λ with λ the largest real
+    eigenvalue of Z Q (for all-complex structures the largest-modulus one, absorbed by rotating
+    the complex blocks). Returns lower (nf,) (0 where no real eigenvalue) and Δ (nf, Σr, Σc)."""
+    Z = np.stack([_pad(M, lay) for M in Mf])
+    ev = np.linalg.eigvals(Z @ Q)
+    nf = Mf.shape[0]
+    has_real = any(b.kind == "real" for b in blocks)
+    amax = np.max(np.abs(ev), axis=1)
+    if has_real:
+        isreal = np.abs(ev.imag) <= np.maximum(1e-9 * amax, 1e-13)[:, None]
+        mag = np.where(isreal, np.abs(ev.real), -1.0)
+        k = np.argmax(mag, axis=1)
+        lam = ev.real[np.arange(nf), k]
+        ok = mag[np.arange(nf), k] > 0
+        rot = np.where(ok, 1.0 / np.where(ok, lam, 1.0), 0.0)
+    else:
+        k = np.argmax(np.abs(ev), axis=1)
+        lamc = ev[np.arange(nf), k]
+        ok = np.abs(lamc) > 0
+        rot = np.where(ok, 1.0 / np.where(ok, lamc, 1.0), 0.0)
+        lam = np.abs(lamc)
+    Qs = Q * rot[:, None, None]
+    nr = sum(b.rows for b in blocks)
+    nc = sum(b.cols for b in blocks)
+    D = np.zeros((nf, nr, nc), dtype=complex)
+    r = c = 0
+    for i, b in enumerate(blocks):
+        p = lay.pad_start[i]
+        D[:, r:r + b.rows, c:c + b.cols] = Qs[:, p:p + b.rows, p:p + b.cols]
+        r += b.rows
+        c += b.cols
+    return np.where(ok, np.abs(lam), 0.0), D
+
+
+def _power_iteration(Z, blocks, lay, b0, w0, maxit=150, tol=1e-9):
+    """Young & Doyle's power iteration, vectorized over a stack of padded matrices Z (nf, n, n).
+
+    Fixed point: ``Z b = β a``, ``Zᴴ z = β w`` with, per block, ``b_i = Q_i a_i`` and
+    ``z_i = Q_iᴴ w_i`` where Q_i is the unit-ball block that aligns ``a_i`` with ``w_i``:
+    full blocks ``Q_i = w_i a_iᴴ/(|w_i||a_i|)``, complex scalars the phase of ``a_iᴴ w_i``, real
+    scalars ``q_i = sat(Re(w_iᴴ a_i)/|a_i|²)`` (Young & Doyle's real-part rule, which lets real
+    blocks take interior values). Returns the block-diagonal Q (nf, n, n) after convergence.
+    """
+    nf, n, _ = Z.shape
+    ZH = np.conj(np.swapaxes(Z, 1, 2))
+    b = b0 / np.linalg.norm(b0, axis=1, keepdims=True)
+    w = w0 / np.linalg.norm(w0, axis=1, keepdims=True)
+    sl = [slice(p, p + s) for p, s in zip(lay.pad_start, lay.pad_size)]
+    kinds = [blk.kind for blk in blocks]
+    nb = len(blocks)
+    qs = np.ones((nf, nb), dtype=complex)
+    beta_old = np.zeros(nf)
+    tiny = 1e-300
+
+    def align(a, w, out_left):
+        # out_left=True: z = Q^H w ; False: b = Q a
+        out = np.empty_like(a)
+        for i, s in enumerate(sl):
+            ai, wi = a[:, s], w[:, s]
+            na = np.linalg.norm(ai, axis=1)
+            nw = np.linalg.norm(wi, axis=1)
+            if kinds[i] == "full":
+                if out_left:
+                    out[:, s] = (nw / np.maximum(na, tiny))[:, None] * ai
+                else:
+                    out[:, s] = (na / np.maximum(nw, tiny))[:, None] * wi
+            elif kinds[i] == "complex":
+                c = np.sum(np.conj(ai) * wi, axis=1)
+                ph = np.where(np.abs(c) > 0, c / np.maximum(np.abs(c), tiny), 1.0)
+                qs[:, i] = ph
+                out[:, s] = (np.conj(ph)[:, None] * wi) if out_left else (ph[:, None] * ai)
+            else:
+                q = np.real(np.sum(np.conj(wi) * ai, axis=1)) / np.maximum(na * na, tiny)
+                q = np.clip(q, -1.0, 1.0)
+                qs[:, i] = q
+                out[:, s] = (q[:, None] * wi) if out_left else (q[:, None] * ai)
+        return out
+
+    for _ in range(maxit):
+        a = np.einsum("kij,kj->ki", Z, b)
+        beta = np.linalg.norm(a, axis=1)
+        a /= np.maximum(beta, tiny)[:, None]
+        z = align(a, w, True)
+        w = np.einsum("kij,kj->ki", ZH, z)
+        w /= np.maximum(np.linalg.norm(w, axis=1), tiny)[:, None]
+        bn = align(a, w, False)
+        b = bn / np.maximum(np.linalg.norm(bn, axis=1), tiny)[:, None]
+        if np.all(np.abs(beta - beta_old) <= tol * np.maximum(beta, tiny)):
+            break
+        beta_old = beta
+    Q = np.zeros((nf, n, n), dtype=complex)
+    for i, s in enumerate(sl):
+        if kinds[i] == "full":
+            ai, wi = a[:, s], w[:, s]
+            na = np.linalg.norm(ai, axis=1)
+            nw = np.linalg.norm(wi, axis=1)
+            Q[:, s, s] = np.einsum("ki,kj->kij", wi, np.conj(ai)) / np.maximum(na * nw, tiny)[:, None, None]
+        elif kinds[i] == "complex":
+            Q[:, s, s] = qs[:, i][:, None, None]
+        else:
+            Q[:, s, s] = np.real(qs[:, i])[:, None, None]
+    return Q
+
+
+def _polish_real(M, blocks, lower, Delta, n_random=2, rng=None):
+    """Worst-case-gain polish for 'real scalars + one complex block' structures.
+
+    For real parameters ``α q`` (``|q| ≤ 1``) the loop is singular for some complex block of
+    norm α iff ``α σ̄(F_u(M, α diag q)) ≥ 1`` (µ of one full block is σ̄) or the real loop
+    itself is singular. For each direction q we find the first such α (scan, then Brent),
+    maximize 1/α over q (Nelder-Mead from the sign vertices, the incoming Δ and random starts)
+    and rebuild Δ from the SVD of ``F_u``. The caller verifies ``det(I - M Δ) = 0``.
+    """
+    from scipy.optimize import brentq, minimize
+
+    real_i = [i for i, b in enumerate(blocks) if b.kind == "real"]
+    cplx_i = [i for i, b in enumerate(blocks) if b.kind != "real"]
+    if len(cplx_i) != 1 or not real_i or len(real_i) > 6:
+        return lower, Delta
+    rows = np.cumsum([0] + [b.cols for b in blocks])
+    cols = np.cumsum([0] + [b.rows for b in blocks])
+    rr = np.array([rows[i] for i in real_i])
+    rc = np.array([cols[i] for i in real_i])
+    ci = cplx_i[0]
+    cr = np.arange(rows[ci], rows[ci + 1])
+    cc = np.arange(cols[ci], cols[ci + 1])
+    M11, M12 = M[np.ix_(rr, rc)], M[np.ix_(rr, cc)]
+    M21, M22 = M[np.ix_(cr, rc)], M[np.ix_(cr, cc)]
+    nr = len(real_i)
+    eye = np.eye(nr)
+    # α* lies in [1/σ̄(M), 1/σ̄(M22)]: µ ≤ σ̄(M), and q = 0 reaches α = 1/σ̄(M22)
+    a_lo = 1.0 / max(np.linalg.norm(M, 2), 1e-300)
+    s22 = np.linalg.norm(M22, 2)
+    a_hi = 1.0 / s22 * (1 + 1e-9) if s22 > 0 else (1.0 / lower if lower > 0 else a_lo * 1e3)
+
+    def gains(alphas, q):
+        Qd = np.diag(q)
+        lam, V = np.linalg.eig(M11 @ Qd)
+        try:
+            Vi = np.linalg.inv(V)
+        except np.linalg.LinAlgError:
+            Vi = np.linalg.pinv(V)
+        L = M21 @ Qd @ V
+        R = Vi @ M12
+        den = 1.0 - alphas[:, None] * lam[None, :]
+        F = M22[None] + alphas[:, None, None] * np.einsum("ij,kj,jl->kil", L, 1.0 / den, R)
+        g = alphas * np.linalg.norm(F, ord=2, axis=(1, 2))
+        # singular real loop inside the step: a real eigenvalue 1/α crossed
+        sing = np.any((np.abs(lam.imag) <= 1e-12 * (1 + np.abs(lam))) & (lam.real > 0), axis=0)
+        if sing:
+            lr = lam.real[(np.abs(lam.imag) <= 1e-12 * (1 + np.abs(lam))) & (lam.real > 0)]
+            a_s = 1.0 / lr.max()
+            g = np.where(alphas >= a_s, np.inf, g)
+        return g
+
+    def alpha_star(q):
+        al = np.geomspace(a_lo, a_hi, 48)
+        g = gains(al, q)
+        idx = np.flatnonzero(g >= 1.0)
+        if idx.size == 0:
+            return np.inf
+        j = idx[0]
+        if j == 0:
+            return al[0]
+        lo = al[j - 1]
+        hi = al[j]
+        if not np.isfinite(g[j]):
+            return hi  # singular real loop (rare); conservative
+        try:
+            return brentq(lambda a: gains(np.array([a]), q)[0] - 1.0, max(lo, 1e-300), hi, xtol=1e-12 * hi, rtol=1e-12)
+        except ValueError:
+            return hi
+
+    rng = rng or np.random.default_rng(0)
+    starts = []
+    if Delta is not None:
+        dq = np.array([Delta[cols[i], rows[i]].real for i in real_i])
+        if np.max(np.abs(dq)) > 0:
+            starts.append(dq / np.max(np.abs(dq)))
+    if nr <= 4:
+        for k in range(2 ** nr):
+            starts.append(np.array([1.0 if (k >> j) & 1 else -1.0 for j in range(nr)]))
+    for _ in range(n_random):
+        starts.append(rng.uniform(-1, 1, nr))
+
+    def obj(p):
+        return alpha_star(np.clip(p, -1.0, 1.0))
+
+    scored = sorted(((obj(s), i, s) for i, s in enumerate(starts)), key=lambda t: t[0])
+    best_a, best_q = scored[0][0], scored[0][2]
+    for val, _, s in scored[:2]:
+        if not np.isfinite(val):
+            continue
+        res = minimize(obj, s, method="Nelder-Mead",
+                       options={"xatol": 1e-9, "fatol": 1e-12 * val, "maxfev": 200 * nr})
+        if res.fun < best_a:
+            best_a, best_q = float(res.fun), np.clip(res.x, -1, 1)
+    if not np.isfinite(best_a):
+        return lower, Delta
+    a = best_a
+    Dr = a * np.diag(best_q)
+    F = M22 + M21 @ Dr @ np.linalg.solve(eye - M11 @ Dr, M12)
+    U, s, Vh = np.linalg.svd(F)
+    Dc = (Vh.conj().T[:, :1] @ U[:, :1].conj().T) / s[0]
+    parts, k = [], 0
+    for b in blocks:
+        if b.kind == "real":
+            parts.append(np.array([[a * best_q[k]]]))
+            k += 1
+        else:
+            parts.append(Dc.reshape(b.rows, b.cols))
+    D = _assemble(blocks, parts)
+    return _structured_norm_inv(D, blocks), D
+
+
+def _lower_batch(Mf, blocks, n_starts=1, seed=0, tol=1e-8):
+    """Power-iteration lower bound on a stack (nf, p, m): returns lower (nf,), Δ (nf, ...)."""
+    lay = _layout(blocks)
+    nf = Mf.shape[0]
+    Z = np.stack([_pad(M, lay) for M in Mf])
+    n = lay.n
+    rng = np.random.default_rng(seed)
+    U, s, Vh = np.linalg.svd(Z)
+    starts = [(np.conj(Vh[:, 0, :]), U[:, :, 0])]
+    for _ in range(n_starts):
+        starts.append((rng.normal(size=(nf, n)) + 1j * rng.normal(size=(nf, n)),
+                       rng.normal(size=(nf, n)) + 1j * rng.normal(size=(nf, n))))
+    best = np.zeros(nf)
+    bestD = np.zeros((nf, sum(b.rows for b in blocks), sum(b.cols for b in blocks)), dtype=complex)
+    for b0, w0 in starts:
+        Q = _power_iteration(Z, blocks, lay, b0, w0)
+        lam, D = _delta_from_q(Mf, blocks, Q, lay)
+        for k in np.flatnonzero(lam > best):
+            if _valid(Mf[k], D[k], tol):
+                best[k], bestD[k] = _structured_norm_inv(D[k], blocks), D[k]
+    return best, bestD
+
+
+def mu_lower(M, blocks=RP_BLOCKS, *, n_starts: int = 4, seed: int = 0, polish: bool = False,
+             tol: float = 1e-8) -> tuple[float, np.ndarray | None]:
+    """µ lower bound by power iteration, with the perturbation that achieves it.
+
+    Parameters
+    ----------
+    M : array_like, complex
+        The matrix.
+    blocks : block structure
+    n_starts : int
+        Random restarts besides the deterministic start (singular vectors of M).
+    seed : int
+        Seed of the restarts (the result is deterministic).
+    polish : bool
+        Also run the worst-case-gain search over the real parameters (structures of real
+        scalars and one complex block; ~0.05-0.2 s). Power iteration alone often fails on real
+        parameters (real µ is discontinuous; Young & Doyle report the same).
+    tol : float
+        A candidate Δ is accepted only if ``|det(I - M Δ)| ≤ tol·(1 + ‖M‖‖Δ‖)^n``.
+
+    Returns
+    -------
+    lower : float
+        ``1/σ̄(Δ)`` (0 if no destabilizing Δ was found).
+    Delta : ndarray or None
+        Structured Δ (Σrows × Σcols) with ``det(I - M Δ) ≈ 0``.
+    """
+    blocks = parse_blocks(blocks)
+    M = np.asarray(M, dtype=complex)
+    if M.ndim != 2:
+        raise FcsitlError("mu_lower takes one matrix; use mu_sweep for a frequency response")
+    _check_shape(M, blocks)
+    if np.linalg.norm(M) == 0 or not np.all(np.isfinite(M)):
+        return 0.0, None
+    best, bestD = 0.0, None
+    if all(b.kind == "real" for b in blocks):
+        ex = mu_real_rank_one(M, blocks, check_rank=True)
+        if ex is not None and ex[1] is not None and _valid(M, ex[1], tol):
+            best, bestD = ex
+    lo, D = _lower_batch(M[None], blocks, n_starts=n_starts, seed=seed, tol=tol)
+    if lo[0] > best:
+        best, bestD = float(lo[0]), D[0]
+    if polish:
+        lo2, D2 = _polish_real(M, blocks, best, bestD, rng=np.random.default_rng(seed))
+        if D2 is not None and lo2 > best * (1 + 1e-12) and _valid(M, D2, tol):
+            best, bestD = lo2, D2
+    return float(best), bestD
+
+
+def _structured_norm_inv(D, blocks) -> float:
+    """1 / max block norm of Δ (σ̄ of block-diagonal Δ)."""
+    r = c = 0
+    m = 0.0
+    for b in blocks:
+        m = max(m, np.linalg.norm(D[r:r + b.rows, c:c + b.cols], 2))
+        r += b.rows
+        c += b.cols
+    return 1.0 / m if m > 0 else 0.0
+
+
+def _valid(M, D, tol) -> bool:
+    n = M.shape[0]
+    scale = (1.0 + np.linalg.norm(M, 2) * np.linalg.norm(D, 2)) ** n
+    return det_check(M, D) <= tol * scale
+
+
+def mu_real_rank_one(M, blocks=RS_BLOCKS, *, check_rank: bool = True, rank_tol: float = 1e-6):
+    """Exact µ for a rank-one M with real scalar blocks only.
+
+    With ``M = a bᵀ`` (rank one) and ``z_i = M_ii = a_i b_i``,
+    ``det(I - M diag δ) = 1 - Σ δ_i z_i``, so µ is the LP value
+    ``max{Σ δ_i Re z_i : Σ δ_i Im z_i = 0, |δ_i| ≤ 1} = min_x Σ |Re z_i + x Im z_i|``
+    (Young's rank-one formula); for real z it is ``Σ |z_i|``.
+
+    Returns
+    -------
+    (mu, Delta) or None
+        None when M is not numerically rank one (``σ₂ > rank_tol σ₁``) or a block is not real.
+    """
+    M = np.asarray(M, dtype=complex)
+    if not all(b.kind == "real" for b in blocks):
+        return None
+    if check_rank and M.shape[0] > 1:
+        s = np.linalg.svd(M, compute_uv=False)
+        if s[0] == 0 or s[1] > rank_tol * s[0]:
+            return None
+    z = np.diag(M)
+    mu, delta = _rank_one_lp(z[None, :])
+    if mu[0] <= 0:
+        return 0.0, None
+    return float(mu[0]), np.diag(delta[0] / mu[0]).astype(complex)
+
+
+def _rank_one_lp(z: np.ndarray):
+    """Vectorized exact real µ of rank-one matrices from their diagonals z (nf × nr).
+
+    Returns µ (nf,) and the maximizing δ (nf × nr), |δ| ≤ 1, with Σ δ z = µ (real)."""
+    z = np.atleast_2d(z)
+    nf, nr = z.shape
+    re, im = z.real, z.imag
+    # breakpoints x_j = -re_j/im_j; f(x) = Σ|re + x im| convex piecewise linear
+    scale = np.max(np.abs(z), axis=1, keepdims=True) + 1e-300
+    small = np.abs(im) <= 1e-13 * scale
+    with np.errstate(divide="ignore", invalid="ignore"):
+        xb = np.where(small, np.nan, -re / np.where(small, 1.0, im))
+    cand = np.concatenate([xb, np.zeros((nf, 1))], axis=1)  # x = 0 covers all-real rows
+    f = np.abs(re[:, None, :] + cand[:, :, None] * im[:, None, :]).sum(axis=2)
+    f = np.where(np.isnan(cand), np.inf, f)
+    allreal = np.all(small, axis=1)
+    k = np.argmin(f, axis=1)
+    mu = f[np.arange(nf), k]
+    mu = np.where(allreal, np.abs(re).sum(axis=1), mu)
+    xs = np.where(allreal, 0.0, cand[np.arange(nf), k])
+    delta = np.zeros((nf, nr))
+    for r in range(nf):
+        x = xs[r]
+        h = re[r] + x * im[r]
+        if allreal[r]:
+            delta[r] = np.sign(re[r])
+            continue
+        j = int(k[r]) if k[r] < nr else -1
+        d = np.sign(h)
+        if j >= 0:
+            d[j] = 0.0
+            # interior value cancelling the imaginary part
+            d[j] = -np.dot(d, im[r]) / im[r, j]
+            if abs(d[j]) > 1 + 1e-9:
+                # x is not optimal (numerical corner case): fall back to clipping
+                d[j] = np.clip(d[j], -1, 1)
+        delta[r] = d
+    mu_chk = (delta * re).sum(axis=1)
+    return np.where(mu > 0, mu_chk, 0.0), delta
+
+
+def mu_bounds(M, blocks=RP_BLOCKS, *, polish: bool = False, seed: int = 0) -> dict:
+    """Upper and lower bound at one frequency.
+
+    Returns a dict ``upper, lower, d, g, delta, det`` (``det = |det(I - M Δ)|``)."""
+    up = mu_upper(M, blocks)
+    lo, D = mu_lower(M, blocks, polish=polish, seed=seed)
+    return {
+        "upper": up.value,
+        "lower": lo,
+        "d": up.d,
+        "g": up.g,
+        "delta": D,
+        "det": det_check(M, D) if D is not None else None,
+    }
+
+
+# ----------------------------------------------------------------------------------------------
+# over frequency
+
+
+def frequency_response(sys: ct.StateSpace, omega) -> np.ndarray:
+    """Frequency response ``(nf, ny, nu)`` at ``s = jω`` (ω in rad/s) by Hessenberg solves."""
+    import scipy.linalg as la
+
+    A, B, C, D = (np.asarray(X, float) for X in (sys.A, sys.B, sys.C, sys.D))
+    omega = np.atleast_1d(np.asarray(omega, float))
+    nf = omega.size
+    if A.shape[0] == 0:
+        return np.broadcast_to(D.astype(complex), (nf,) + D.shape).copy()
+    H, Qh = la.hessenberg(A, calc_q=True)
+    Bh = Qh.T @ B
+    Ch = C @ Qh
+    out = np.empty((nf, C.shape[0], B.shape[1]), dtype=complex)
+    n = A.shape[0]
+    I = np.eye(n)
+    for k, w in enumerate(omega):
+        X = np.linalg.solve(1j * w * I - H, Bh)
+        out[k] = Ch @ X + D
+    return out
+
+
+def mu_sweep(Mf: np.ndarray, blocks, *, lower: bool = True, exact_rank_one: bool = True) -> dict:
+    """µ bounds on a frequency grid.
+
+    Parameters
+    ----------
+    Mf : (nf, p, m) complex
+        Frequency response (see :func:`frequency_response`).
+    blocks : block structure
+    lower : bool
+        Also compute the power-iteration lower bound.
+    exact_rank_one : bool
+        For all-real structures with rank-one M, use the exact formula for both bounds (the
+        D-G upper bound is exact for rank-one matrices) instead of calling AB13MD.
+
+    Returns
+    -------
+    dict with ``upper``, ``lower`` (arrays (nf,)), ``method`` (str).
+    """
+    blocks = parse_blocks(blocks)
+    nf = Mf.shape[0]
+    allreal = all(b.kind == "real" for b in blocks)
+    if allreal and exact_rank_one and _all_rank_one(Mf):
+        mu, _ = _rank_one_lp(np.einsum("kii->ki", Mf))
+        return {"upper": mu, "lower": mu.copy(), "method": "exact (rank-one M, real parameters)"}
+    up = np.array([mu_upper(Mf[k], blocks).value for k in range(nf)])
+    lo = np.zeros(nf)
+    if lower:
+        lo, _ = _lower_batch(Mf, blocks, n_starts=1)
+    return {"upper": up, "lower": lo, "method": "AB13MD upper, power-iteration lower"}
+
+
+def _all_rank_one(Mf, tol=1e-6) -> bool:
+    if Mf.shape[1] == 1:
+        return True
+    s = np.linalg.svd(Mf, compute_uv=False)
+    return bool(np.all(s[:, 1] <= tol * np.maximum(s[:, 0], 1e-300)))
+
+
+def refine_peak(f: Callable[[float], float], omega: np.ndarray, values: np.ndarray, *,
+                n_peaks: int = 3, rtol: float = 1e-5) -> tuple[float, float]:
+    """Refine the maximum of ``f(ω)`` around the largest local maxima of gridded ``values``.
+
+    Golden-section search in log ω on each bracket ``[ω_{k-1}, ω_{k+1}]`` of the ``n_peaks``
+    largest local maxima until the bracket's relative width is below ``rtol``. Returns
+    ``(peak_value, peak_frequency_rad_s)`` (the best of the grid and the refinements).
+    """
+    omega = np.asarray(omega, float)
+    values = np.asarray(values, float)
+    nf = omega.size
+    loc = [k for k in range(nf) if (k == 0 or values[k] >= values[k - 1]) and (k == nf - 1 or values[k] >= values[k + 1])]
+    loc = sorted(loc, key=lambda k: -values[k])[:n_peaks]
+    best_v = float(values.max())
+    best_w = float(omega[int(values.argmax())])
+    gr = (np.sqrt(5) - 1) / 2
+    for k in loc:
+        lo = np.log(omega[max(k - 1, 0)])
+        hi = np.log(omega[min(k + 1, nf - 1)])
+        if hi - lo <= 0:
+            continue
+        x1 = hi - gr * (hi - lo)
+        x2 = lo + gr * (hi - lo)
+        f1, f2 = f(np.exp(x1)), f(np.exp(x2))
+        while hi - lo > rtol:
+            if f1 >= f2:
+                hi, x2, f2 = x2, x1, f1
+                x1 = hi - gr * (hi - lo)
+                f1 = f(np.exp(x1))
+            else:
+                lo, x1, f1 = x1, x2, f2
+                x2 = lo + gr * (hi - lo)
+                f2 = f(np.exp(x2))
+        for x, v in ((x1, f1), (x2, f2)):
+            if v > best_v:
+                best_v, best_w = float(v), float(np.exp(x))
+    return best_v, best_w

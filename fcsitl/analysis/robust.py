@@ -1,0 +1,196 @@
+"""NP / RS / RP of a rate controller in one call, and the µ plots (thesis figures 28-31).
+
+``robust_analysis(axis, K)`` closes ``M = F_l(P, K)`` (inputs [pertin(3), d], outputs
+[pertout(3), e_p, e_u]) and returns
+
+* ``np_peak``: ``max_ω σ̄(M22(jω))`` (the weighted mixed sensitivity from d to [e_p, e_u]),
+* ``rs``: robust stability against the three real parameters (:func:`robstab.robstab_M`),
+* ``rp``: µ of M for ``diag(δm, δc, δk, Δp)`` with the full complex ``1 × 2`` performance block,
+  upper bound AB13MD, lower bound power iteration and, at the peak, the worst-case-gain polish.
+
+Each peak is refined to a relative frequency accuracy of 1e-5 (golden section in log ω).
+"""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+import control as ct
+import numpy as np
+
+from ..errors import FcsitlError
+from .mu import RP_BLOCKS, _lower_batch, frequency_response, mu_lower, mu_upper, refine_peak
+from .robstab import _axis, _nominal_stable, default_omega, robstab_M
+
+__all__ = ["robust_analysis", "robust_analysis_M", "plot_mu", "strip_curves"]
+
+
+def robust_analysis_M(M: ct.StateSpace, *, omega=None, n_freq: int = 400, rtol: float = 1e-5,
+                      polish: bool = True) -> dict:
+    """NP / RS / RP of a closed loop ``M`` (inputs [pertin(3), d], outputs [pertout(3), e_p, e_u]).
+
+    See :func:`robust_analysis` for the returned dict.
+    """
+    if M.ninputs != 4 or M.noutputs != 5:
+        raise FcsitlError(
+            f"M must have 4 inputs [pertin(3), d] and 5 outputs [pertout(3), e_p, e_u]; got "
+            f"{M.ninputs} inputs, {M.noutputs} outputs (build it with fcsitl.models.generalized.close_loop)"
+        )
+    _nominal_stable(M)
+    omega = default_omega(n_freq) if omega is None else np.asarray(omega, float)
+    Mf = frequency_response(M, omega)
+
+    # nominal performance
+    npc = np.linalg.norm(Mf[:, 3:5, 3], axis=1)
+    M22 = M[[3, 4], [3]]
+
+    def np_at(w):
+        return float(np.linalg.norm(frequency_response(M22, [w])[0]))
+
+    np_pk, np_w = refine_peak(np_at, omega, npc, rtol=rtol)
+
+    # robust stability
+    rs = robstab_M(M[[0, 1, 2], [0, 1, 2]], omega, M=M, rtol=rtol)
+
+    # robust performance
+    up = np.array([mu_upper(Mf[k], RP_BLOCKS).value for k in range(len(omega))])
+    lo, _ = _lower_batch(Mf, RP_BLOCKS, n_starts=1)
+
+    def up_at(w):
+        return mu_upper(frequency_response(M, [w])[0], RP_BLOCKS).value
+
+    rp_up, rp_w = refine_peak(up_at, omega, up, rtol=rtol)
+    Zpk = frequency_response(M, [rp_w])[0]
+    rp_lo, Dpk = mu_lower(Zpk, RP_BLOCKS, polish=polish)
+    kmax = int(np.argmax(lo))
+    rp_lo_w = rp_w
+    if lo[kmax] > rp_lo:
+        rp_lo, rp_lo_w = float(lo[kmax]), float(omega[kmax])
+    det = float(abs(np.linalg.det(np.eye(5) - Zpk @ Dpk))) if Dpk is not None and rp_lo_w == rp_w else None
+    rs_out = {k: rs[k] for k in ("upper", "lower", "peak_frequency_rad_s", "margin", "margin_bounds",
+                                 "worst_delta", "gap", "poles_check", "exact", "ab13md_upper_at_peak", "method")}
+    return {
+        "np_peak": {"peak": float(np_pk), "peak_frequency_rad_s": float(np_w)},
+        "rs": rs_out,
+        "rp": {
+            "upper": float(rp_up),
+            "lower": float(rp_lo),
+            "peak_frequency_rad_s": float(rp_w),
+            "lower_frequency_rad_s": float(rp_lo_w),
+            "gap": float((rp_up - rp_lo) / rp_up) if rp_up > 0 else 0.0,
+            "det_check": det,
+            "method": "AB13MD (padded 2x2 performance block) upper; power iteration + worst-case-gain polish lower",
+        },
+        "curves": {
+            "omega": omega,
+            "np": npc,
+            "rs_upper": rs["upper_curve"],
+            "rs_lower": rs["lower_curve"],
+            "rp_upper": up,
+            "rp_lower": lo,
+        },
+    }
+
+
+def robust_analysis(axis, K: ct.StateSpace, P: ct.StateSpace | None = None, n_freq: int = 400, *,
+                    omega=None, rtol: float = 1e-5, polish: bool = True) -> dict:
+    """Nominal performance, robust stability and robust performance of a rate controller.
+
+    Parameters
+    ----------
+    axis : fcsitl.airframe.Axis or str
+        The axis ("pitch"/"roll" loads the shipped joker3 airframe).
+    K : control.StateSpace
+        Rate controller, positive feedback on ``y = -(rate + d)``, i.e. ``u = K·(r − rate)``.
+    P : control.StateSpace, optional
+        Generalized plant [pertin(3), d, u] → [pertout(3), e_p, e_u, y]
+        (default :func:`fcsitl.models.generalized.generalized_plant` of ``axis``).
+    n_freq : int
+        Grid points (log-spaced over 1e-3 … 1e4 rad/s) before peak refinement.
+    omega : array_like, optional
+        Explicit grid [rad/s] (overrides ``n_freq``).
+    rtol : float
+        Relative frequency accuracy of each peak.
+    polish : bool
+        Run the worst-case-gain lower bound at the RP peak.
+
+    Returns
+    -------
+    dict
+        ``np_peak {peak, peak_frequency_rad_s}``;
+        ``rs {upper, lower, peak_frequency_rad_s, margin, margin_bounds, worst_delta [δm, δc, δk],
+        gap, poles_check, exact, ab13md_upper_at_peak, method}``;
+        ``rp {upper, lower, peak_frequency_rad_s, lower_frequency_rad_s, gap, det_check, method}``;
+        ``curves {omega, np, rs_upper, rs_lower, rp_upper, rp_lower}`` (arrays over ``omega``).
+
+    Raises
+    ------
+    FcsitlError
+        If the nominal loop is unstable or the plant has the wrong channels.
+    """
+    from ..models.generalized import close_loop, generalized_plant
+
+    axis = _axis(axis)
+    P = generalized_plant(axis) if P is None else P
+    if P.ninputs != 5 or P.noutputs != 6:
+        raise FcsitlError(f"P must be the 5-input, 6-output generalized plant; got {P.ninputs}x{P.noutputs}")
+    K = ct.ss(K)
+    if K.ninputs != 1 or K.noutputs != 1:
+        raise FcsitlError(
+            f"robust_analysis needs a SISO rate controller (rate error -> cyclic); got {K.ninputs} inputs, "
+            f"{K.noutputs} outputs (for DI reduce it to its rate-loop equivalent first)"
+        )
+    M = close_loop(P, K)
+    res = robust_analysis_M(M, omega=omega, n_freq=n_freq, rtol=rtol, polish=polish)
+    res["axis"] = axis.name
+    return res
+
+
+def strip_curves(res: dict) -> dict:
+    """The result without its arrays (JSON-friendly)."""
+    return {k: v for k, v in res.items() if k != "curves"}
+
+
+def plot_mu(res: dict, path, title: str | None = None) -> Path:
+    """µ upper/lower bounds vs frequency for RS and RP (with NP) — thesis figures 28-31.
+
+    Writes a PNG (matplotlib Agg) to ``path`` and returns the path.
+    """
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    c = res["curves"]
+    w = c["omega"]
+    fig, axs = plt.subplots(1, 2, figsize=(11, 4))
+    rs, rp = res["rs"], res["rp"]
+    a = axs[0]
+    a.semilogx(w, c["rs_upper"], "b-", label="µ upper")
+    a.semilogx(w, np.where(c["rs_lower"] > 0, c["rs_lower"], np.nan), "r--", label="µ lower")
+    a.plot([rs["peak_frequency_rad_s"]], [rs["upper"]], "ko", ms=4,
+           label=f"peak {rs['upper']:.4f} at {rs['peak_frequency_rad_s']:.3f} rad/s")
+    a.set_title("Robust stability")
+    a.set_xlabel("frequency [rad/s]")
+    a.set_ylabel("µ")
+    a.grid(True, which="both", alpha=0.3)
+    a.legend(fontsize=8)
+    a = axs[1]
+    a.semilogx(w, c["rp_upper"], "b-", label="RP µ upper")
+    a.semilogx(w, np.where(c["rp_lower"] > 0, c["rp_lower"], np.nan), "r--", label="RP µ lower")
+    a.semilogx(w, c["np"], "g-.", label="NP (σ̄ of M22)")
+    a.plot([rp["peak_frequency_rad_s"]], [rp["upper"]], "ko", ms=4,
+           label=f"RP peak {rp['upper']:.4f} at {rp['peak_frequency_rad_s']:.3f} rad/s")
+    a.axhline(1.0, color="k", lw=0.6)
+    a.set_title("Nominal and robust performance")
+    a.set_xlabel("frequency [rad/s]")
+    a.grid(True, which="both", alpha=0.3)
+    a.legend(fontsize=8)
+    if title:
+        fig.suptitle(title)
+    fig.tight_layout()
+    path = Path(path)
+    path.parent.mkdir(parents=True, exist_ok=True)
+    fig.savefig(path, dpi=110)
+    plt.close(fig)
+    return path

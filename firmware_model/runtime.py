@@ -240,6 +240,9 @@ class Firmware:
             axis = "pitch" if name == "CTRL_PITCH" else "roll"
             if self.armed:
                 return False, f"{name}: disarm before switching controllers"
+            if not self.files[axis]:  # no file for this axis: index 0 means "none", nothing to load
+                self.params.set(name, v)
+                return True, ""
             try:
                 self._select_controller(axis, int(v))
             except FirmwareError as e:

@@ -39,3 +39,4 @@ def test_firmware_md_documents_every_stats_key(tmp_path):
         if isinstance(value, dict) and key != "controllers":
             for sub in value:
                 assert f'"{sub}"' in text, f"{key}.{sub}"
+

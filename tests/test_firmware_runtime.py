@@ -1,0 +1,72 @@
+"""firmware_model.runtime.Firmware in-process, without sockets: start-up, parameters, reloads."""
+
+from __future__ import annotations
+
+import json
+
+import pytest
+
+from firmware_model.runtime import Config, Firmware, FirmwareError
+from firmware_model.testing import pi_doc, random_stable_doc
+
+
+def test_stored_params_load_with_a_different_file_set(tmp_path):
+    """A parameter file written with both axes loads into a run that has only a pitch file."""
+    f = tmp_path / "c.json"
+    f.write_text(json.dumps(pi_doc()))
+    pf = tmp_path / "p.json"
+    fw = Firmware(Config(coeff_files=[str(f)], params_file=str(pf)), log=lambda line: None)
+    ok, msg = fw.set_param("ATT_GAIN_R", 7.0)
+    assert ok, msg
+    fw._write_params_file()
+    fw2 = Firmware(Config(coeff_files=[str(f)], params_file=str(pf)), log=lambda line: None)
+    assert fw2.params.get("ATT_GAIN_R") == 7.0 and fw2.params.get("CTRL_ROLL") == 0
+    assert fw2.active["pitch"].sha256 == fw.active["pitch"].sha256 and "roll" not in fw2.active
+
+
+
+def _fw(tmp_path, docs, **kw):
+    paths = []
+    for i, d in enumerate(docs):
+        p = tmp_path / f"c{i}.json"
+        p.write_text(json.dumps(d))
+        paths.append(str(p))
+    return Firmware(Config(coeff_files=paths, **kw), log=lambda line: None), paths
+
+
+def test_outer_loop_defaults_come_from_the_files(tmp_path):
+    fw, _ = _fw(tmp_path, [pi_doc(axis="pitch", outer_loop={"attitude_gain_1_s": 6.0, "rate_limit_rad_s": 0.8}),
+                           pi_doc(axis="roll")])
+    assert fw.params.get("ATT_GAIN_P") == 6.0 and fw.params.get("RATE_LIM_P") == 0.8
+    assert fw.params.get("ATT_GAIN_R") == 4.0 and fw.params.get("RATE_LIM_R") == 1.0  # firmware fallback
+    # the chain sees them, in its (roll, pitch) order
+    assert list(fw.chain.gain) == [4.0, 6.0] and list(fw.chain.rate_limit) == [1.0, 0.8]
+    assert fw.set_param("ATT_GAIN_R", 9.0)[0]
+    assert list(fw.chain.gain) == [9.0, 6.0]
+
+
+def test_controller_switch_reload_and_refusal(tmp_path):
+    fw, paths = _fw(tmp_path, [pi_doc(axis="pitch"), random_stable_doc(4, 1, axis="pitch"), pi_doc(axis="roll")])
+    assert fw.active["pitch"].order == 1
+    assert fw.set_param("CTRL_PITCH", 1) == (True, "")
+    assert fw.active["pitch"].order == 4 and fw.chain.ctrls[1].ctrl.order == 4
+    # a file of the wrong rate or a tampered file is refused, the old controller stays
+    with open(paths[0], "w") as f:
+        f.write(json.dumps(pi_doc(axis="pitch", rate_hz=200.0)))
+    ok, msg = fw.set_param("CTRL_PITCH", 0)
+    assert not ok and "refused" in msg
+    assert fw.params.get("CTRL_PITCH") == 1 and fw.active["pitch"].order == 4
+    ok, msg = fw.set_param("CTRL_PITCH", 5)
+    assert not ok and "out of range" in msg
+    fw.armed = True
+    ok, msg = fw.set_param("CTRL_PITCH", 1)
+    assert not ok and "disarm" in msg
+
+
+def test_bad_params_file_is_a_startup_error(tmp_path):
+    pf = tmp_path / "p.json"
+    pf.write_text(json.dumps({"params": {"SP_ATT_MAX": 99}}))
+    with pytest.raises(FirmwareError, match=r"SP_ATT_MAX=99 out of range"):
+        _fw(tmp_path, [pi_doc()], params_file=str(pf))
+    with pytest.raises(FirmwareError, match="unknown scenario"):
+        _fw(tmp_path, [pi_doc()], scenario="barrel_roll")

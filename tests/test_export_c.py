@@ -244,3 +244,18 @@ def test_header_links_from_cpp_and_survives_fma_contraction(tmp_path):
                        cwd=tmp_path, capture_output=True, text=True)
     assert r.returncode == 0 and not r.stderr, r.stderr
     assert subprocess.run([str(tmp_path / "use")]).returncode == 0
+
+
+@needs_cc
+@pytest.mark.slow
+@pytest.mark.parametrize("order", [None, 8], ids=["full", "reduced8"])
+def test_mu_controllers_export_compile_and_pass(order, tmp_path):
+    """µ-synthesis controllers (D-K iteration, order up to 22) and a balanced-truncation reduction."""
+    pytest.importorskip("fcsitl.design.musyn", reason="µ-synthesis (fcsitl.design.musyn) has not landed yet")
+    from fcsitl.design.pipeline import design
+
+    out = design("mu", "pitch", order=order)
+    c = fc.validate(out.doc, f"mu_pitch_{order or 'full'}.json")
+    (e,) = export_c([c], prefix="mu_pitch")
+    res = _selftest(e, tmp_path)
+    assert res.passed, res.line

@@ -87,3 +87,9 @@ def test_tampered_file_is_refused_by_the_loader(tmp_path, capsys):
     assert main(["export", str(p), "--report"]) == 1
     assert "sha256 mismatch" in capsys.readouterr().err
     assert fc.content_hash(doc) != doc["sha256"]
+
+
+def test_missing_file_is_a_one_line_error(tmp_path, capsys):
+    assert main(["export", str(tmp_path / "nope.json"), "--report"]) == 1
+    err = capsys.readouterr().err.strip()
+    assert "nope.json" in err and "cannot read" in err and "\n" not in err

@@ -11,7 +11,7 @@ import re
 from dataclasses import dataclass
 
 from .. import __version__
-from .cgen import CUnit, c_identifier_problem, realization_tag, render_header, render_selftest, render_source
+from .cgen import CUnit, c_identifier_problem, render_header, render_selftest, render_source
 from .check import Accuracy, TestSequence, assess, enforce, reference_sequence
 from .errors import ExportError
 from .realize import SS_FORMS, SosRealization, StateSpaceRealization, sos_realization, state_space_realization
@@ -192,7 +192,6 @@ def export_one(coeffs, name: str, *, realization: str = "ss", ss_form: str = "au
         }
     except ExportError as e:
         raise ExportError(f"{src}: {e}") from None
-    assert realization_tag(unit)
     return ExportedController(name, src, coeffs, realization, ss, sos, precision, acc, seq, files)
 
 

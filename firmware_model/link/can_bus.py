@@ -363,6 +363,9 @@ class CanEndpoint:
     def _feed(self, msg: can.Message) -> dc.Transfer | None:
         self.frames_received += 1
         if self._log is not None:
+            # one bus per log: the writer's default channel (interface channel names such as
+            # "239.74.163.2" or "run-1234567" do not fit the log formats' channel numbers)
+            msg.channel = None
             self._log.on_message_received(msg)
         return self.reassembler.accept(msg.arbitration_id, bytes(msg.data), extended=msg.is_extended_id,
                                        remote=msg.is_remote_frame, error=msg.is_error_frame, fd=msg.is_fd)

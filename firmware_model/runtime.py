@@ -161,7 +161,7 @@ class Firmware:
         self.att_time_us = -1
         self.sp = spm.Setpoint(mode=int(cfg.mode))
         self.ext_sp = spm.Setpoint()
-        self.ext_rx_wall = -math.inf
+        self.ext_rx_time = -math.inf  # firmware clock [s] of the last valid external setpoint
         self.have_ext = False
         self.sp_source = "scenario"
         self.pending = None  # lockstep: (time_usec, valid, wall_rx)
@@ -355,10 +355,12 @@ class Firmware:
             r, _, _ = select.select(socks, [], [], max(0.0, timeout))
         except InterruptedError:
             return
-        if self.hil_sock in r:
-            self._drain(self.hil_sock, self.on_hil_datagram)
+        # GCS first: a setpoint sent just before a sensor (from the same peer, on the other
+        # socket) is already queued and applies to that sensor's cycle, deterministically
         if self.gcs_sock in r:
             self._drain(self.gcs_sock, self.on_gcs_datagram)
+        if self.hil_sock in r:
+            self._drain(self.hil_sock, self.on_hil_datagram)
 
     # ------------------------------------------------------------------ plant link
     def on_hil_datagram(self, data: bytes, addr) -> None:
@@ -369,6 +371,8 @@ class Firmware:
                 self.on_hil_sensor(m)
             elif t == "HIL_STATE_QUATERNION":
                 self.on_hil_state(m)
+            elif t == "SET_ATTITUDE_TARGET":  # a simulator may carry the scenario's setpoints
+                self.on_attitude_target(m)
 
     def on_hil_sensor(self, m) -> None:
         self.sensors_rx += 1
@@ -424,7 +428,7 @@ class Firmware:
             self.stale_attitude += 1
 
     def send_actuators(self, time_usec: int, flags: int) -> None:
-        if self.hil_peer is None:
+        if self.hil_peer is None or self.hil_sock is None:
             return
         c = self._ctl_buf
         c[contract.CONTROL_INDEX["roll"]] = float(self.chain.u[0])
@@ -450,8 +454,7 @@ class Firmware:
     # ------------------------------------------------------------------ the control cycle
     def _update_setpoint(self) -> None:
         p = self.params
-        now = time.monotonic()
-        src = spm.select_source(int(p.get("SP_SOURCE")), self.have_ext, now - self.ext_rx_wall,
+        src = spm.select_source(int(p.get("SP_SOURCE")), self.have_ext, self.fw_time - self.ext_rx_time,
                                 p.get("SP_TIMEOUT_S"))
         sp = self.sp
         if src == "external":
@@ -535,13 +538,17 @@ class Firmware:
         elif t == "PARAM_SET":
             self.on_param_set(m, addr)
         elif t == "SET_ATTITUDE_TARGET":
-            ok = spm.decode_attitude_target(m.type_mask, m.q, m.body_roll_rate, m.body_pitch_rate,
-                                            m.body_yaw_rate, m.thrust, self.ext_sp)
-            if ok:
-                self.have_ext = True
-                self.ext_rx_wall = time.monotonic()
-            else:
-                self.rejected_setpoints += 1
+            self.on_attitude_target(m)
+
+    def on_attitude_target(self, m) -> None:
+        """SET_ATTITUDE_TARGET (GCS or plant link): the external setpoint."""
+        ok = spm.decode_attitude_target(m.type_mask, m.q, m.body_roll_rate, m.body_pitch_rate,
+                                        m.body_yaw_rate, m.thrust, self.ext_sp)
+        if ok:
+            self.have_ext = True
+            self.ext_rx_time = self.fw_time  # firmware clock: deterministic in lockstep
+        else:
+            self.rejected_setpoints += 1
 
     @staticmethod
     def _param_id(m) -> str:

@@ -70,3 +70,48 @@ def test_bad_params_file_is_a_startup_error(tmp_path):
         _fw(tmp_path, [pi_doc()], params_file=str(pf))
     with pytest.raises(FirmwareError, match="unknown scenario"):
         _fw(tmp_path, [pi_doc()], scenario="barrel_roll")
+
+
+def _lockstep_fw(tmp_path, **kw):
+    from firmware_model.link.mavio import Encoder
+
+    fw, _ = _fw(tmp_path, [pi_doc(axis="pitch", outer_loop={"attitude_gain_1_s": 4.0, "rate_limit_rad_s": 1.0})],
+                **kw)
+    fw.params.set("HIL_TIMEOUT_S", 10.0)
+    fw._apply_all_params()
+    return fw, Encoder(1, 51)
+
+
+def _cycle(fw, enc, t_us, pitch=0.0, q=0.0, extra=b""):
+    from firmware_model.link import contract
+
+    m = enc.mav
+    data = extra + enc.pack(m.hil_sensor_encode(t_us, 0, 0, 0, 0.0, q, 0, 0, 0, 0, 0, 0, 0, 0,
+                                                contract.HIL_SENSOR_GYRO_BITS, 0))
+    data += enc.pack(m.hil_state_quaternion_encode(t_us, contract.quaternion_from_euler(0.0, pitch), 0, 0, 0,
+                                                   0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0))
+    fw.on_hil_datagram(data, ("127.0.0.1", 9))  # one datagram, in order: (setpoint,) sensor, attitude
+
+
+def test_in_process_lockstep_setpoint_on_plant_link_and_sim_time_staleness(tmp_path):
+    from firmware_model.link import contract
+
+    mav = contract.mavlink
+    fw, enc = _lockstep_fw(tmp_path)
+    assert fw.arm("test") == mav.MAV_RESULT_TEMPORARILY_REJECTED  # no plant link yet
+    _cycle(fw, enc, 0)
+    assert fw.arm("test") == mav.MAV_RESULT_ACCEPTED
+    q = contract.quaternion_from_euler(0.0, 0.2, 0.0)
+    sp = enc.pack(enc.mav.set_attitude_target_encode(0, 1, 1, contract.IGNORE_THRUST | 7, q, 0, 0, 0, 0))
+    _cycle(fw, enc, 2500, extra=sp)  # the setpoint precedes the sensor: it applies to this cycle
+    assert fw.sp_source == "external"
+    assert fw.chain.att_cmd[1] == pytest.approx(0.2, abs=1e-6)
+    assert fw.chain.rate_cmd[1] == pytest.approx(0.8, abs=1e-6)  # 4 1/s * 0.2 rad
+    # SP_TIMEOUT_S = 1 s of simulation time, however fast these cycles run in wall time
+    for k in range(2, 401):
+        _cycle(fw, enc, 2500 * k)
+    assert fw.sp_source == "external"  # 0.9975 s after the setpoint
+    for k in range(401, 420):
+        _cycle(fw, enc, 2500 * k)
+    assert fw.sp_source == "scenario" and fw.chain.att_cmd[1] == 0.0
+    assert fw.lockstep_answers == 420 and fw.stale_attitude == 0 and fw.cycles == 420  # t = 0 .. 419 periods

@@ -252,6 +252,8 @@ def test_header_links_from_cpp_and_survives_fma_contraction(tmp_path):
 def test_mu_controllers_export_compile_and_pass(order, tmp_path):
     """µ-synthesis controllers (D-K iteration, order up to 22) and a balanced-truncation reduction."""
     pytest.importorskip("fcsitl.design.musyn", reason="µ-synthesis (fcsitl.design.musyn) has not landed yet")
+    if order is not None:
+        pytest.importorskip("fcsitl.design.reduce", reason="controller reduction (fcsitl.design.reduce) has not landed yet")
     from fcsitl.design.pipeline import design
 
     out = design("mu", "pitch", order=order)

@@ -126,10 +126,10 @@ def _array_body(values, precision: str, per_line: int = 4, indent: str = "    ")
     return "\n".join(lines)
 
 
-def _array(ctype: str, name: str, size: str, values, precision: str, comment: str) -> str:
+def _array(ctype: str, name: str, size: str, values, precision: str, comment: str, per_line: int = 4) -> str:
     return (
         f"/* {comment} */\n"
-        f"static const {ctype} {name}[{size}] = {{\n{_array_body(values, precision)}\n}};\n"
+        f"static const {ctype} {name}[{size}] = {{\n{_array_body(values, precision, per_line)}\n}};\n"
     )
 
 
@@ -245,7 +245,8 @@ def render_header(u: CUnit) -> str:
         lines += [
             " *",
             f" *   {N}_output = cascade output from the state without advancing it; {N}_update advances",
-            f" *   it (the same operations, in the same order, as arm_biquad_cascade_df2T_f32);",
+            " *   it (the same operations, in the same order, as the generic C loop of",
+            " *   arm_biquad_cascade_df2T_f32; CMSIS's optimized variants may round differently);",
             f" *   {N}_step = output, saturate, update with u_applied = u; returns u.",
         ]
     lines += [" *"] + _accuracy_lines(u) + [
@@ -288,8 +289,9 @@ def render_header(u: CUnit) -> str:
         out += _array(
             t, f"{N}_A_minus_I", f"{M}_N_STATES * {M}_N_STATES", delta_matrix(s), p,
             "A - I, row-major (delta form: z+ = z + (A - I) z + B in + L w)",
+            per_line=n if n <= 6 else 4,
         )
-        out += _array(t, f"{N}_B", f"{M}_N_STATES * {M}_N_INPUTS", s.B, p, "B, row-major")
+        out += _array(t, f"{N}_B", f"{M}_N_STATES * {M}_N_INPUTS", s.B, p, "B, row-major", per_line=n_in if n_in > 1 else 4)
         out += _array(t, f"{N}_C", f"{M}_N_STATES", s.C, p, "C")
         out += _array(t, f"{N}_D", f"{M}_N_INPUTS", s.D, p, "D")
         if u.has_aw:
@@ -302,7 +304,8 @@ def render_header(u: CUnit) -> str:
         out += f"#define {M}_N_STATES (2 * {M}_N_STAGES)\n\n"
         out += _array(
             t, f"{N}_sos_cmsis", f"5 * {M}_N_STAGES", s.cmsis, p,
-            "CMSIS-DSP df2T coefficients {b0, b1, b2, a1, a2} per stage, feedback added",
+            "CMSIS-DSP df2T coefficients {b0, b1, b2, a1, a2} per stage (one stage a line), feedback added",
+            per_line=5,
         )
         out += _array(
             t, f"{N}_sos_aw_L", f"2 * {M}_N_STAGES", s.L, p,

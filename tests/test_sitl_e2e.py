@@ -148,9 +148,11 @@ def test_lockstep_is_deterministic(tmp_path, coeffs):
     outs = []
     for i in range(2):
         out = tmp_path / f"run{i}"
-        code, s, err = sitl("--coeffs", coeffs, "--scenario", scn, "--seed", 11, "--out", out)
+        # a generous answer time-out: a re-send caused by a stalled machine (not by the link)
+        # would add a duplicate exchange to one log; this test is about the simulation
+        code, s, err = sitl("--coeffs", coeffs, "--scenario", scn, "--seed", 11, "--out", out, "--timeout-ms", 2000)
         assert code == 0, err
-        assert s["run"]["hold_keepalives"] == 0  # else the keep-alives would differ between runs
+        assert s["run"]["hold_keepalives"] == 0 and s["run"]["resent_packets"] == 0
         outs.append(out)
         assert_no_orphans(s)
     a, b = outs

@@ -27,7 +27,8 @@ def register(subparsers) -> None:
     p.add_argument("--realtime", action="store_true", help="run in real time instead of lockstep")
     p.add_argument("--gcs", default=None, metavar="udp:HOST:PORT",
                    help="also send telemetry to this ground station (QGroundControl, MAVProxy)")
-    p.add_argument("--timeout-ms", type=float, default=20.0, help="plant's lockstep answer timeout [ms]")
+    p.add_argument("--timeout-ms", type=float, default=100.0,
+                   help="plant's lockstep answer timeout before a re-send [ms] (default 100)")
     p.add_argument("--quiet", action="store_true", help="no progress lines on stderr")
     p.add_argument("--json", action="store_true", help="print summary.json on stdout")
     p.set_defaults(func=run)

@@ -168,8 +168,9 @@ class ServoBusNode:
     def __init__(self, bus, *, log_path=None, actuator_ids: Iterable[int] = dc.ACTUATOR_IDS,
                  master_node: int = dc.FIRMWARE_NODE_ID, initial: float = contract.SAFE_OUTPUT,
                  priority: int = dc.PRIORITY_STATUS):
-        self.endpoint = can_bus.CanEndpoint(bus, (dc.ARRAY_COMMAND_DTID,), log_path)
         self.hold = CommandHold(actuator_ids, initial)
+        self.endpoint = can_bus.CanEndpoint(bus, (dc.ARRAY_COMMAND_DTID,), log_path,
+                                            own_nodes=[dc.SERVO_NODE_ID_BASE + a for a in self.hold.ids])
         self.master_node = master_node
         self.priority = priority
         self.other_sources = 0
@@ -258,3 +259,66 @@ class ServoBusNode:
 
     def __exit__(self, *exc):
         self.close()
+
+
+# --- bench tool: ``python -m fcsitl.plant.can_servo`` ------------------------------------------
+def run_echo(node: ServoBusNode, cycles: int, first_wait_s: float, wait_s: float,
+             stop=lambda: False) -> int:
+    """Ideal servos counting cycles: for ``k = 0 .. cycles-1`` take cycle ``k``'s command
+    (:meth:`ServoBusNode.poll`) and answer with Status ``position = command``.
+
+    Without MAVLink this counts cycles itself, so it suits a master that sends one ArrayCommand
+    per cycle and waits for the Status before the next (a bench check of a firmware's CAN side,
+    and the two-process test). Returns the cycles run.
+    """
+    k = 0
+    while k < cycles and not stop():
+        cmd = node.poll(k, first_wait_s if k == 0 else wait_s)
+        node.send_status(k, cmd)
+        k += 1
+    return k
+
+
+def main(argv=None) -> int:
+    """Command line of the bench tool; prints ``READY <bus>`` once listening, then runs
+    :func:`run_echo` and writes the counters as JSON (``--stats``). Exit 0, or 2 on bad
+    arguments / bus errors."""
+    import argparse
+    import json
+    import signal
+    import sys
+
+    ap = argparse.ArgumentParser(prog="python -m fcsitl.plant.can_servo",
+                                 description="Ideal DroneCAN servos echoing ArrayCommand as Status (bench tool)")
+    ap.add_argument("--bus", default=can_bus.DEFAULT_INTERFACE,
+                    help="INTERFACE[:CHANNEL[:PORT]], e.g. udp_multicast::43200, socketcan:vcan0")
+    ap.add_argument("--cycles", type=int, default=1000)
+    ap.add_argument("--first-wait", type=float, default=10.0, help="[s] wait for the first command")
+    ap.add_argument("--wait", type=float, default=1.0, help="[s] wait for each later command")
+    ap.add_argument("--log", default=None, help="frame log (.asc default, .blf by suffix)")
+    ap.add_argument("--stats", default=None, help="write counters as JSON here")
+    a = ap.parse_args(argv)
+    stop = []
+    signal.signal(signal.SIGTERM, lambda *_: stop.append(1))
+    try:
+        cfg = can_bus.parse_bus_spec(a.bus)
+        node = ServoBusNode(cfg, log_path=a.log)
+    except (ValueError, OSError, can_bus.can.CanError) as e:
+        print(f"error: {e}", file=sys.stderr)
+        return 2
+    try:
+        print(f"READY {cfg.describe()}", flush=True)
+        n = run_echo(node, a.cycles, a.first_wait, a.wait, stop=lambda: bool(stop))
+    finally:
+        node.close()
+    s = node.stats()
+    s["cycles_run"] = n
+    if a.stats:
+        with open(a.stats, "w") as f:
+            json.dump(s, f, indent=1, sort_keys=True)
+    print(f"DONE {n} cycles", flush=True)
+    return 0
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())

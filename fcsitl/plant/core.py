@@ -126,9 +126,12 @@ class FlightCore:
             gp += nz[0]
             gq += nz[1]
         w, x, y, z = m.q
-        roll, pitch, _ = m.euler()
-        sth, cth = math.sin(pitch), math.cos(pitch)
-        ax, ay, az = G * sth, -G * cth * math.sin(roll), -G * cth * math.cos(roll)
+        # specific force at rest in body axes: -g rotated into the body (no trigonometry needed)
+        ax = 2.0 * G * (w * y - z * x)
+        ay = -2.0 * G * (w * x + y * z)
+        az = -G * (1.0 - 2.0 * (x * x + y * y))
+        roll = math.atan2(-ay, -az)
+        pitch = math.asin(max(-1.0, min(1.0, ax / G)))
         fr = self.framer
         out.append(fr.pack(mf.HIL_SENSOR, t_us, ax, ay, az, gp, gq, 0.0, 0.0, 0.0, 0.0,
                            1013.25, 0.0, 0.0, 25.0, SENSOR_BITS, 0))

@@ -69,11 +69,8 @@ class Framer:
 
     def frame(self, layout: MessageLayout, payload: bytes) -> bytes:
         """One packet for an already packed (untruncated) payload."""
+        payload = payload.rstrip(b"\x00") or payload[:1]  # MAVLink 2 trailing-zero truncation
         n = len(payload)
-        while n > 1 and payload[n - 1] == 0:  # MAVLink 2 trailing-zero truncation
-            n -= 1
-        if n != len(payload):
-            payload = payload[:n]
         mid = layout.id
         hdr = HEADER2.pack(STX2, n, 0, 0, self.seq, self.sysid, self.compid, mid & 0xFFFF, mid >> 16)
         self.seq = (self.seq + 1) & 0xFF
@@ -144,3 +141,21 @@ def unpack(layout: MessageLayout, payload: bytes) -> tuple:
     elif len(payload) > layout.size:
         payload = payload[: layout.size]
     return layout.struct.unpack(payload)
+
+
+_ACT_ID = HIL_ACTUATOR_CONTROLS.id
+_ACT_EXTRA = HIL_ACTUATOR_CONTROLS.crc_extra
+
+
+def single_controls(data: bytes):
+    """Payload of ``data`` if it is exactly one valid unsigned HIL_ACTUATOR_CONTROLS frame, else None."""
+    if len(data) < 12 or data[0] != STX2 or data[2] != 0 or len(data) != 12 + data[1]:
+        return None
+    if data[7] != (_ACT_ID & 0xFF) or data[8] != (_ACT_ID >> 8) or data[9] != (_ACT_ID >> 16):
+        return None
+    end = 10 + data[1]
+    c = x25crc(data[1:end])
+    c.accumulate(bytes((_ACT_EXTRA,)))
+    if c.crc != (data[end] | (data[end + 1] << 8)):
+        return None
+    return data[10:end]

@@ -80,6 +80,7 @@ class LinkStats:
     max_unanswered_run: int = 0
     wall_s: float = 0.0
     sim_s: float = 0.0
+    cpu_s: float = 0.0  #: this process's CPU time during the flight [s]
     arm_wait_s: float = 0.0
     setpoints_sent: int = 0
     hold_keepalives: int = 0  #: cycle-0 re-sends while waiting for arming (keep the link healthy)
@@ -205,10 +206,7 @@ class Simulator:
     def _log_frames(self, frames) -> None:
         if self._tlog is not None:
             ts = TLOG_TS.pack(self._ts)
-            w = self._tlog.write
-            for f in frames:
-                w(ts)
-                w(f)
+            self._tlog.write(b"".join(ts + f for f in frames))
 
     def _send(self, frames: list[bytes]) -> None:
         """Send one cycle's frames (or drop them all, by injected loss)."""
@@ -226,43 +224,63 @@ class Simulator:
             pass  # nobody listening (yet / any more): like a lost packet; the timeout handles it
         self._log_frames(frames)
 
-    def _recv_answer(self, t_us: int, deadline: float):
-        """Wait until ``deadline`` (perf_counter) for the answer to ``t_us``; None on timeout."""
+    def _recv_answer(self, t_us: int, timeout: float):
+        """Wait up to ``timeout`` s for the answer to ``t_us``; None on time-out.
+
+        Hot path: the socket's own time-out (one poll + recv in C), and a datagram holding just
+        one HIL_ACTUATOR_CONTROLS is decoded without the general frame splitter.
+        """
         sock = self.sock
         st = self.stats
+        deadline = None
+        sock.settimeout(timeout)
         while True:
-            remaining = deadline - time.perf_counter()
-            if remaining <= 0:
-                return None
-            r, _, _ = select.select((sock,), (), (), remaining)
-            if not r:
-                return None
             try:
-                n = sock.recv_into(self._rxbuf)
+                data = sock.recv(65536)
+            except TimeoutError:
+                return None
             except ConnectionRefusedError:
-                continue  # ICMP port unreachable from an earlier send
-            data = bytes(self._rxbuf[:n])
+                data = b""  # ICMP port unreachable from an earlier send
             got = None
-            logged = []
-            for msgid, _sys, _comp, payload, raw in mf.frames(data):
-                if msgid == ACT_ID and payload is not None:
-                    if self.core.drop():
-                        st.lost_in += 1
-                        continue
-                    logged.append(raw)
-                    ans = FlightCore.decode_controls(payload)
-                    if ans[0] == t_us:
-                        got = ans
-                    else:
-                        st.stale += 1
-                elif msgid < 0 or (payload is None and msgid in mf.LAYOUTS):
-                    st.bad_frames += 1  # garbage, truncated, or a bad CRC
+            one = mf.single_controls(data)
+            if one is not None:
+                if self.core.drop():
+                    st.lost_in += 1
                 else:
-                    st.other_msgs += 1
-                    logged.append(raw)
-            self._log_frames(logged)
-            if got is not None:
-                return got
+                    self._log_frames((data,))
+                    ans = FlightCore.decode_controls(one)
+                    if ans[0] == t_us:
+                        return ans
+                    st.stale += 1
+            elif data:
+                logged = []
+                for msgid, _sys, _comp, payload, raw in mf.frames(data):
+                    if msgid == ACT_ID and payload is not None:
+                        if self.core.drop():
+                            st.lost_in += 1
+                            continue
+                        logged.append(raw)
+                        ans = FlightCore.decode_controls(payload)
+                        if ans[0] == t_us:
+                            got = ans
+                        else:
+                            st.stale += 1
+                    elif msgid < 0 or (payload is None and msgid in mf.LAYOUTS):
+                        st.bad_frames += 1  # garbage, truncated, or a bad CRC
+                    else:
+                        st.other_msgs += 1
+                        logged.append(raw)
+                self._log_frames(logged)
+                if got is not None:
+                    return got
+            # not (yet) the answer: keep waiting for what is left of the time-out
+            now = time.perf_counter()
+            if deadline is None:
+                deadline = now + timeout
+            rem = deadline - now
+            if rem <= 0:
+                return None
+            sock.settimeout(rem)
 
     def _progress(self, k: int, t0: float, last: list) -> None:
         now = time.perf_counter()
@@ -319,13 +337,13 @@ class Simulator:
             if self.gcs is not None:
                 if self.gcs.armed(0.02):
                     break
-                if time.perf_counter() - last_hil < 0.25:
+                if time.perf_counter() - last_hil < 0.3:
                     continue
             # keep the HIL link healthy (the firmware's link-loss timeout is wall clock)
             st.hold_keepalives += 1
             last_hil = time.perf_counter()
             self._send(frames)
-            ans = self._recv_answer(t_us, time.perf_counter() + 0.05) or ans
+            ans = self._recv_answer(t_us, 0.05) or ans
         st.arm_wait_s = time.perf_counter() - t_arm
         return ans
 
@@ -345,6 +363,7 @@ class Simulator:
         armed = False
         armed_once = False
         t_start = time.perf_counter()
+        cpu0 = time.process_time()
         last = [t_start]
         for k in range(core.n):
             t_us = core.time_usec(k)
@@ -359,7 +378,7 @@ class Simulator:
                 give_up = time.perf_counter() + cfg.connect_timeout_s
                 while ans is None and time.perf_counter() < give_up:
                     self._send(frames)
-                    ans = self._recv_answer(t_us, time.perf_counter() + max(timeout, 0.05))
+                    ans = self._recv_answer(t_us, max(timeout, 0.05))
                 if ans is None:
                     return self._abort(0, t_start, f"the firmware at {cfg.firmware[0]}:{cfg.firmware[1]} never answered",
                                        EXIT_NO_FIRMWARE)
@@ -369,16 +388,17 @@ class Simulator:
                         return self._abort(0, t_start, f"the firmware was not armed within {cfg.wait_arm_s:g} s",
                                            EXIT_ARM_TIMEOUT)
                     t_start = time.perf_counter()
+                    cpu0 = time.process_time()
             else:
                 self._send(frames)
-                ans = self._recv_answer(t_us, time.perf_counter() + timeout)
+                ans = self._recv_answer(t_us, timeout)
                 tries = 0
                 while ans is None and tries < cfg.max_resends:
                     st.timeouts += 1
                     st.resends += 1
                     tries += 1
                     self._send(frames)
-                    ans = self._recv_answer(t_us, time.perf_counter() + timeout)
+                    ans = self._recv_answer(t_us, timeout)
             if ans is None:
                 st.timeouts += 1
                 st.stepped_on += 1
@@ -405,6 +425,7 @@ class Simulator:
         st.cycles = core.n
         st.sim_s = core.n / core.rate_hz
         st.wall_s = time.perf_counter() - t_start
+        st.cpu_s = time.process_time() - cpu0
         return EXIT_OK
 
     def _run_realtime(self) -> int:

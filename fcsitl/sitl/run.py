@@ -59,7 +59,8 @@ class SitlOptions:
     realtime: bool = False
     gcs: str | None = None  #: forward telemetry to this ground station (firmware --gcs-peer)
     progress: bool = True
-    timeout_ms: float = 20.0
+    timeout_ms: float = 100.0
+    bundle: bool = True  #: one datagram per cycle (the firmware decodes every frame of a datagram)
     start_timeout_s: float = 30.0
     flight_timeout_s: float | None = None  #: wall-clock limit of the flight (default from duration)
     extra_plant_args: list[str] = field(default_factory=list)
@@ -242,6 +243,16 @@ class GcsLink:
             self.tlog.close()
 
 
+def proc_cpu_s(pid: int) -> float | None:
+    """CPU time (user + system) of a live process [s], from /proc (None where unavailable)."""
+    try:
+        with open(f"/proc/{pid}/stat") as f:
+            fields = f.read().rsplit(")", 1)[1].split()
+        return (int(fields[11]) + int(fields[12])) / os.sysconf("SC_CLK_TCK")
+    except (OSError, ValueError, IndexError):
+        return None
+
+
 def _parse_ready(line: str) -> dict:
     return dict(kv.split("=", 1) for kv in line.split()[1:] if "=" in kv)
 
@@ -356,6 +367,8 @@ def run_sitl(opts: SitlOptions) -> tuple[int, dict]:
             pargv += ["--airframe", str(opts.airframe)]
         if opts.realtime:
             pargv.append("--realtime")
+        if opts.bundle:
+            pargv.append("--bundle")
         if opts.progress:
             pargv.append("--progress")
         pargv += opts.extra_plant_args
@@ -379,6 +392,7 @@ def run_sitl(opts: SitlOptions) -> tuple[int, dict]:
                 raise SitlError("arming timed out")
             time.sleep(0.05)
         say("armed; flying")
+        fw_cpu0 = proc_cpu_s(fw.pid)
         limit = opts.flight_timeout_s or max(60.0, scn.duration_s * (3.0 if opts.realtime else 2.0) + 30.0)
         deadline = time.monotonic() + limit
         done = None
@@ -398,6 +412,9 @@ def run_sitl(opts: SitlOptions) -> tuple[int, dict]:
             if time.monotonic() > deadline:
                 raise SitlError(f"the flight did not finish within {limit:g} s of wall time")
         if done is not None:
+            fw_cpu1 = proc_cpu_s(fw.pid)
+            if fw_cpu0 is not None and fw_cpu1 is not None:
+                summary["firmware_cpu_s"] = fw_cpu1 - fw_cpu0
             a = gcs.command(mavlink.MAV_CMD_COMPONENT_ARM_DISARM, 0.0, timeout=1.0)
             if a is None or a.result != mavlink.MAV_RESULT_ACCEPTED:
                 events.append("disarm was not acknowledged")
@@ -475,6 +492,12 @@ def run_sitl(opts: SitlOptions) -> tuple[int, dict]:
         "firmware_comm_errors": fstats.get("comm_errors"),
         "total_wall_s": time.perf_counter() - t_run,
     }
+    cyc = summary["run"]["cycles"] or 0
+    if cyc and pstats.get("cpu_s"):
+        summary["run"]["plant_cpu_us_per_cycle"] = pstats["cpu_s"] / cyc * 1e6
+    fcpu = summary.pop("firmware_cpu_s", None)
+    if cyc and fcpu is not None:  # /proc tick resolution: 10 ms over the flight
+        summary["run"]["firmware_cpu_us_per_cycle"] = fcpu / cyc * 1e6
     summary["files"] = {k: str(out / v) for k, v in (
         ("hil_tlog", "hil.tlog"), ("gcs_tlog", "gcs.tlog"), ("csv", "plant.csv"), ("response_png", "response.png"),
         ("actuators_png", "actuators.png"), ("plant_stats", "plant_stats.json"),

@@ -326,9 +326,14 @@ class CanEndpoint:
     log_path : str or path, optional
         Frame log (:func:`log_file_path`): python-can ``Logger``, format by suffix, ``.asc``
         by default. Both directions are written (``Tx`` / ``Rx``).
+    own_nodes : iterable of int
+        Node ids this endpoint sends as. Received frames from them are this endpoint's own
+        frames looped back (``udp_multicast`` delivers a sender its own datagrams) - or a node-id
+        conflict, which DroneCAN forbids; they are dropped before logging and counted in
+        ``own_frames``.
     """
 
-    def __init__(self, bus, data_types: Iterable[int], log_path=None):
+    def __init__(self, bus, data_types: Iterable[int], log_path=None, own_nodes: Iterable[int] = ()):
         if isinstance(bus, (BusConfig, str)):
             self.bus = open_bus(bus)
             self._own_bus = True
@@ -341,6 +346,8 @@ class CanEndpoint:
         self.frames_sent = 0
         self.frames_received = 0
         self.send_errors = 0
+        self.own_nodes = frozenset(own_nodes)
+        self.own_frames = 0
         self.closed = False
 
     def send(self, frames: Iterable[dc.Frame]) -> int:
@@ -361,6 +368,9 @@ class CanEndpoint:
         return n
 
     def _feed(self, msg: can.Message) -> dc.Transfer | None:
+        if msg.is_extended_id and not msg.arbitration_id & 0x80 and (msg.arbitration_id & 0x7F) in self.own_nodes:
+            self.own_frames += 1
+            return None
         self.frames_received += 1
         if self._log is not None:
             # one bus per log: the writer's default channel (interface channel names such as
@@ -377,11 +387,11 @@ class CanEndpoint:
         Parameters
         ----------
         timeout : float
-            [s] Longest wait. Frames are read until ``timeout`` has passed since the call and
-            the queue is empty (0: only what is already queued), or - with ``until`` - as soon
-            as a transfer satisfies ``until`` and what is queued has been read.
+            [s] Longest wait (0: only what is already queued). The call returns once a
+            transfer has completed (one satisfying ``until``, if given) and what is queued has
+            been read, or when ``timeout`` has passed since the call.
         until : callable, optional
-            Stop condition on a completed transfer.
+            Called on every completed transfer, in order; the wait ends at the first True.
         clock : callable
             Monotonic clock [s] for the wait (wall clock; only bounds waiting).
         """
@@ -398,7 +408,7 @@ class CanEndpoint:
             t = self._feed(msg)
             if t is not None:
                 out.append(t)
-                if until is not None and until(t):
+                if until is None or until(t):
                     done = True
 
     def stats(self) -> dict:
@@ -408,6 +418,7 @@ class CanEndpoint:
             "frames_sent": self.frames_sent,
             "frames_received": self.frames_received,
             "send_errors": self.send_errors,
+            "own_frames_dropped": self.own_frames,
             "transfers_received": r.transfers,
             "malformed": r.malformed_total,
             "malformed_reasons": dict(sorted(r.malformed.items())),
@@ -525,7 +536,7 @@ class ActuatorBusMaster:
                  priority: int = dc.PRIORITY_COMMAND):
         self.node_id = node_id
         self.priority = priority
-        self.endpoint = CanEndpoint(bus, (dc.STATUS_DTID,), log_path)
+        self.endpoint = CanEndpoint(bus, (dc.STATUS_DTID,), log_path, own_nodes=(node_id,))
         self.monitor = StatusMonitor(actuator_ids, status_timeout_s)
         self.servos: dict[int, ServoReport] = {}
         self.transfers_sent = 0
@@ -574,7 +585,7 @@ class ActuatorBusMaster:
         now : float
             [s, caller's clock] Time stamped on what is received and used for the timeout.
         timeout : float
-            [s, wall clock] Longest wait for frames (0: only what is queued).
+            [s, wall clock] Longest wait for a first transfer (0: only what is queued).
 
         Returns
         -------

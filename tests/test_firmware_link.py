@@ -317,10 +317,17 @@ def test_parameter_protocol_round_trip(files, tmp_path):
         gcs.send(gcs.mav.param_request_read_encode(1, 1, b"", byname.param_index))
         byidx = gcs.recv("PARAM_VALUE", 5.0)
         assert _pid(byidx) == "ATT_GAIN_P" and byidx.param_value == byname.param_value
-        # set in range -> PARAM_VALUE with the new value
+        # a second ground station joins
+        other = Peer(fw.gcs)
+        other.send(other.mav.heartbeat_encode(mavlink.MAV_TYPE_GCS, mavlink.MAV_AUTOPILOT_INVALID, 0, 0, 0, 3))
+        assert other.recv("HEARTBEAT", 5.0) is not None
+        # set in range -> PARAM_VALUE with the new value, to every ground station
         gcs.send(gcs.mav.param_set_encode(1, 1, b"ATT_GAIN_P", 6.5, mavlink.MAV_PARAM_TYPE_REAL32))
         m = gcs.recv("PARAM_VALUE", 5.0, where=lambda m: _pid(m) == "ATT_GAIN_P")
         assert m.param_value == pytest.approx(6.5) and m.param_count == count
+        m2 = other.recv("PARAM_VALUE", 5.0, where=lambda m: _pid(m) == "ATT_GAIN_P")
+        assert m2 is not None and m2.param_value == pytest.approx(6.5)
+        other.close()
         # out of range -> PARAM_VALUE with the unchanged value, and a STATUSTEXT
         gcs.send(gcs.mav.param_set_encode(1, 1, b"ATT_GAIN_P", 1e6, mavlink.MAV_PARAM_TYPE_REAL32))
         m = gcs.recv("PARAM_VALUE", 5.0, where=lambda m: _pid(m) == "ATT_GAIN_P")

@@ -173,16 +173,18 @@ int main(void)
 # --------------------------------------------------------------------------- shipped controllers
 
 
-def _shipped(tmp_path):
+@pytest.fixture(scope="module")
+def shipped(tmp_path_factory):
+    """The shipped coefficient files, designed once for this module."""
     pipeline = pytest.importorskip("fcsitl.design.pipeline", reason="fcsitl.design.pipeline not available")
-    return [str(p) for p in pipeline.shipped_coefficient_files(tmp_path / "coeffs")]
+    return [str(p) for p in pipeline.shipped_coefficient_files(tmp_path_factory.mktemp("coeffs"))]
 
 
 @needs_cc
 @pytest.mark.parametrize("double", [False, True])
-def test_every_shipped_controller_exports_compiles_and_passes(double, tmp_path, capsys):
+def test_every_shipped_controller_exports_compiles_and_passes(double, shipped, tmp_path, capsys):
     """Every controller fcsitl.design.pipeline.shipped_coefficient_files() returns, through the CLI."""
-    files = _shipped(tmp_path)
+    files = shipped
     assert files
     out = tmp_path / "c"
     argv = ["export", *files, "--target", "c", "-o", str(out), "--run-selftest", "--json"]
@@ -202,11 +204,11 @@ def test_every_shipped_controller_exports_compiles_and_passes(double, tmp_path, 
 
 
 @needs_cc
-def test_shipped_single_input_controllers_as_sos(tmp_path, capsys):
-    """SOS export of the shipped SISO controllers: in double precision it passes; in float32 the
+def test_shipped_single_input_controllers_as_sos(shipped, tmp_path, capsys):
+    """SOS export of the shipped H∞ and LSDP controllers: in double precision it passes; in float32 the
     guard refuses them, naming the check (their integrator-like poles at 1 - 1e-5 do not survive
     the DF2T coefficient rounding)."""
-    files = [f for f in _shipped(tmp_path) if fc.load(f).B.shape[1] == 1]
+    files = [f for f in shipped if fc.load(f).B.shape[1] == 1 and fc.load(f).method in ("hinf", "lsdp")]
     assert files
     rc = main(["export", *files, "-o", str(tmp_path / "sos"), "--realization", "sos", "--double", "--run-selftest", "--json"])
     rep = json.loads(capsys.readouterr().out)

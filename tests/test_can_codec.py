@@ -51,6 +51,12 @@ def test_type_ids_signatures_and_crc_seeds_match_dronecan():
 def test_crc16_ccitt_check_value():
     assert dc.crc16_ccitt(b"123456789") == 0x29B1  # CRC-16/CCITT-FALSE check value
     assert dc.crc16_ccitt(b"") == 0xFFFF
+    from dronecan.dsdl.common import crc16_from_bytes
+    rng = random.Random(1)
+    for _ in range(200):
+        data = bytes(rng.randrange(256) for _ in range(rng.randrange(70)))
+        seed = rng.randrange(1 << 16)
+        assert dc.crc16_ccitt(data, seed) == crc16_from_bytes(data, initial=seed)
 
 
 def test_actuator_ids_follow_the_mavlink_control_index():

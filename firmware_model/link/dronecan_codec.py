@@ -102,11 +102,20 @@ def crc16_ccitt(data: bytes | bytearray, initial: int = 0xFFFF) -> int:
         16-bit CRC.
     """
     crc = initial & 0xFFFF
+    table = _CRC_TABLE
     for byte in data:
-        crc ^= byte << 8
-        for _ in range(8):
-            crc = ((crc << 1) ^ 0x1021) & 0xFFFF if crc & 0x8000 else (crc << 1) & 0xFFFF
+        crc = ((crc << 8) & 0xFFFF) ^ table[(crc >> 8) ^ byte]
     return crc
+
+
+def _crc_table_entry(i: int) -> int:
+    crc = i << 8
+    for _ in range(8):
+        crc = ((crc << 1) ^ 0x1021) & 0xFFFF if crc & 0x8000 else (crc << 1) & 0xFFFF
+    return crc
+
+
+_CRC_TABLE = tuple(_crc_table_entry(i) for i in range(256))
 
 
 def signature_crc(signature: int) -> int:

@@ -36,6 +36,8 @@ DEFAULT_ATTITUDE_GAIN_1_S = 4.0
 DEFAULT_RATE_LIMIT_RAD_S = 1.0
 
 MAX_DATAGRAMS_PER_WAKE = 256
+#: telemetry percentiles cover the most recent cycles only (bounded cost between cycles)
+TELEMETRY_WINDOW = 1024
 
 
 class FirmwareError(ValueError):
@@ -180,6 +182,7 @@ class Firmware:
         self.period_stats = PeriodStats(self.period * 1e6)
         self.latency = RingStats()
         self.step_cost = RingStats()
+        self.step_avg = 0.0  # exponential average of the control-chain cost [µs]
         # ---- links
         self.hil_dec = Decoder()
         self.gcs_dec = Decoder()
@@ -480,7 +483,9 @@ class Firmware:
             # a rejected sample: the controller is not stepped, the last output is held
         else:
             self.chain.hold()
-        self.step_cost.add((time.perf_counter() - t0) * 1e6)
+        cost = (time.perf_counter() - t0) * 1e6
+        self.step_cost.add(cost)
+        self.step_avg += 0.01 * (cost - self.step_avg)  # for SYS_STATUS load, O(1)
 
     # ------------------------------------------------------------------ arming
     def arm(self, source: str) -> int:
@@ -727,8 +732,7 @@ class Firmware:
         present = gyro | ctl
         health = (gyro if self.link.healthy else 0) | (ctl if any(c is not None for c in self.chain.ctrls) else 0)
         enabled = gyro | (ctl if self.armed else 0)
-        s = self.step_cost.summary()
-        load = min(1000, int(round(s["p50"] * 1e-6 / self.period * 1000)))
+        load = min(1000, int(round(self.step_avg * 1e-6 / self.period * 1000)))
         c16 = lambda n: min(int(n), 0xFFFF)  # noqa: E731
         d = self.hil_dec.errors + self.gcs_dec.errors
         return self.gcs_enc.mav.sys_status_encode(
@@ -766,14 +770,14 @@ class Firmware:
                                                          0, 0, 0, [0] * 8, [0] * 8, [0] * 8, 0, 0, 0)
 
     def loop_stats(self) -> dict:
-        j = self.period_stats.jitter.summary()
+        j = self.period_stats.jitter.summary(TELEMETRY_WINDOW)
         return {
             "cycles": self.cycles,
             "overruns": self.overruns,
             "jit_p50us": j["p50"],
             "jit_p99us": j["p99"],
             "jit_maxus": j["max"],
-            "step_p99us": self.step_cost.summary()["p99"],
+            "step_p99us": self.step_cost.summary(TELEMETRY_WINDOW)["p99"],
             "rej_sens": self.rejected_sensors,
             "comm_err": self.hil_dec.errors + self.gcs_dec.errors,
             "bad_data": self.hil_dec.bad_data + self.gcs_dec.bad_data,

@@ -37,12 +37,26 @@ class RingStats:
         if x > self.max:
             self.max = x
 
-    def summary(self) -> dict:
-        """``{"p50", "p99", "max", "samples"}`` (zeros when empty)."""
-        k = min(self.n, self.buf.shape[0])
+    def summary(self, last: int | None = None) -> dict:
+        """``{"p50", "p99", "max", "samples"}`` (zeros when empty).
+
+        Parameters
+        ----------
+        last : int, optional
+            Percentiles over only the most recent ``last`` samples (cheap enough to compute
+            between control cycles: 1024 samples take ~0.05 ms, the whole 65536 ~2.5 ms). ``max``
+            and ``samples`` are always all-time.
+        """
+        cap = self.buf.shape[0]
+        k = min(self.n, cap)
         if k == 0:
             return {"p50": 0.0, "p99": 0.0, "max": 0.0, "samples": 0}
-        p50, p99 = np.percentile(self.buf[:k], [50.0, 99.0])
+        if last is not None and last < k:
+            start = self.i - last
+            data = self.buf[start:self.i] if start >= 0 else np.concatenate((self.buf[start:], self.buf[:self.i]))
+        else:
+            data = self.buf[:k]
+        p50, p99 = np.percentile(data, [50.0, 99.0])
         return {"p50": float(p50), "p99": float(p99), "max": float(self.max), "samples": int(self.n)}
 
 

@@ -398,3 +398,13 @@ def test_firmware_model_never_imports_fcsitl():
             elif isinstance(node, ast.ImportFrom) and node.level == 0:
                 names = [node.module or ""]
             assert not any(n == "fcsitl" or n.startswith("fcsitl.") for n in names), f"{f} imports fcsitl"
+
+
+def test_ring_summary_of_recent_window_wraps():
+    r = RingStats(capacity=8)
+    for x in range(1, 12):  # ring holds 4..11 as [9, 10, 11, 4, 5, 6, 7, 8], next write at 3
+        r.add(float(x))
+    assert r.summary(last=3)["p50"] == 10.0  # 9, 10, 11
+    assert r.summary(last=5)["p50"] == 9.0  # 7, 8, 9, 10, 11 (wraps)
+    assert r.summary(last=100)["p50"] == np.percentile(np.arange(4, 12), 50)
+    assert r.summary(last=3)["max"] == 11.0 and r.summary(last=3)["samples"] == 11

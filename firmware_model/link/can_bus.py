@@ -559,7 +559,8 @@ class ActuatorBusMaster:
         cycle : int
             Cycle index; the transfer id is ``cycle % 32`` (see docs/can.md, "late").
         commands : mapping
-            Actuator id -> command [unitless, -1..1]; values beyond are saturated to +-1.
+            Actuator id -> command [unitless, -1..1]; values beyond are saturated to +-1. Sent in
+            actuator-id order.
         now : float, optional
             [s, caller's clock] Starts the Status watch at the first send.
 
@@ -568,7 +569,7 @@ class ActuatorBusMaster:
         list of Frame
             The frames sent.
         """
-        vals = {int(a): max(-1.0, min(1.0, float(v))) for a, v in commands.items()}
+        vals = {int(a): max(-1.0, min(1.0, float(v))) for a, v in sorted(commands.items())}
         frames = dc.array_command_frames(vals, dc.cycle_transfer_id(cycle), self.node_id, self.priority)
         self.endpoint.send(frames)
         self.transfers_sent += 1

@@ -10,6 +10,7 @@ See docs/firmware.md and docs/mavlink.md.
 from __future__ import annotations
 
 import errno
+import gc
 import json
 import math
 import os
@@ -832,6 +833,10 @@ class Firmware:
         mode = "lockstep" if self.cfg.lockstep else "realtime"
         self.log("start", mode=mode, rate_hz=f"{self.rate_hz:g}",
                  controllers=",".join(f"{a}:{c.method}/{c.order}" for a, c in self.active.items()) or "none")
+        # Everything loaded so far lives for the whole run: move it out of the cyclic garbage
+        # collector's reach, so a full collection costs microseconds instead of ~10 ms mid-loop.
+        gc.collect()
+        gc.freeze()
         if self.cfg.lockstep:
             self._run_lockstep()
         else:

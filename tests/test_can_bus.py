@@ -12,7 +12,6 @@ import random
 import uuid
 
 import can
-import dronecan
 import pytest
 from dronecan.transport import Frame as DFrame
 from dronecan.transport import Transfer as DTransfer

@@ -545,6 +545,7 @@ class ActuatorBusMaster:
         self.status_lost = 0  #: Status transfers missing from a servo's transfer-id sequence
         self.status_unknown = 0  #: Status for actuators not commanded here
         self.last_cycle: int | None = None
+        self.event: str | None = None  #: the Status-health transition of the last :meth:`poll`
 
     @property
     def failsafe(self) -> bool:
@@ -612,8 +613,6 @@ class ActuatorBusMaster:
             self.monitor.on_status(st.actuator_id, now)
         self.event = self.monitor.poll(now)
         return {a: r.status for a, r in self.servos.items()}
-
-    event: str | None = None  #: the Status-health transition of the last :meth:`poll`
 
     def stats(self) -> dict:
         """Counters for summary/stats files (JSON-ready)."""

@@ -115,3 +115,18 @@ def test_in_process_lockstep_setpoint_on_plant_link_and_sim_time_staleness(tmp_p
         _cycle(fw, enc, 2500 * k)
     assert fw.sp_source == "scenario" and fw.chain.att_cmd[1] == 0.0
     assert fw.lockstep_answers == 420 and fw.stale_attitude == 0 and fw.cycles == 420  # t = 0 .. 419 periods
+
+
+def test_in_process_resent_sensor_is_answered_without_a_second_cycle(tmp_path):
+    """A simulator that re-sends a HIL_SENSOR (its answer was lost) gets another answer with the
+    same outputs; the controller is not stepped twice for one sample time."""
+    fw, enc = _lockstep_fw(tmp_path, mode=0)
+    _cycle(fw, enc, 0)
+    fw.arm("test")
+    _cycle(fw, enc, 2500, q=0.1)
+    u1, x1 = fw.chain.u.copy(), fw.chain.ctrls[1].ctrl.x.copy()
+    _cycle(fw, enc, 2500, q=0.1)  # the same sample again
+    assert fw.lockstep_answers == 3 and fw.cycles == 2
+    assert (fw.chain.u == u1).all() and (fw.chain.ctrls[1].ctrl.x == x1).all()
+    _cycle(fw, enc, 5000, q=0.1)
+    assert fw.cycles == 3 and fw.stale_attitude == 0

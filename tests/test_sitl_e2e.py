@@ -235,3 +235,15 @@ def test_nominal_response_matches_linear_closed_loop(tmp_path, coeffs):
         assert np.max(y) > 0.9 * amp  # a real response, not two zeros
         err_max = np.max(np.abs(y - lin["y"]))
         assert err_max <= 0.01 * amp, f"{ax}: max deviation {err_max:.3g} > 1 % of {amp}"
+
+
+def test_realtime_mode_flies(tmp_path, coeffs):
+    scn = tmp_path / "rt.toml"
+    scn.write_text("[scenario]\nname = 'rt'\nduration_s = 1.0\n[[events]]\ntime_s = 0.2\naxis = 'both'\n"
+                   "kind = 'step'\namplitude = 0.1\n")
+    code, s, err = sitl("--coeffs", coeffs, "--scenario", scn, "--realtime", "--out", tmp_path / "run")
+    assert code == 0, err
+    assert s["mode"] == "realtime" and s["run"]["cycles"] == 400 and s["run"]["failsafes"] == 0
+    fw = json.loads((tmp_path / "run" / "firmware_stats.json").read_text())
+    assert fw["mode"] == "realtime" and fw["cycles"] > 0
+    assert_no_orphans(s)

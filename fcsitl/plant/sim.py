@@ -457,6 +457,7 @@ class Simulator:
                     break
             st.arm_wait_s = time.perf_counter() - t_arm
         t_start = time.perf_counter()
+        cpu0 = time.process_time()
         last = [t_start]
         for k in range(core.n):
             deadline = t_start + k * dt
@@ -504,6 +505,7 @@ class Simulator:
         st.cycles = core.n
         st.sim_s = core.n / core.rate_hz
         st.wall_s = time.perf_counter() - t_start
+        st.cpu_s = time.process_time() - cpu0
         return EXIT_OK
 
     def _drain(self):

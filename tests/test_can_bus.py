@@ -16,7 +16,7 @@ import pytest
 from dronecan.transport import Frame as DFrame
 from dronecan.transport import Transfer as DTransfer
 
-from fcsitl.plant.can_servo import CommandHold, ServoBusNode
+from fcsitl.plant.can_servo import CommandHold, LatestCommand, ServoBusNode
 from firmware_model.link import can_bus
 from firmware_model.link import dronecan_codec as dc
 from firmware_model.link.can_bus import ActuatorBusMaster, FaultPlan, FaultyBus, StatusMonitor
@@ -329,3 +329,54 @@ def test_endpoint_opened_from_a_config_closes_its_bus():
         a.close()
         b.close()
     assert a.endpoint.bus._is_shutdown and b.endpoint.bus._is_shutdown
+
+
+def test_latest_command_for_real_time_steps():
+    h = LatestCommand((0, 1))
+    c = lambda v: [dc.Command(0, 0, v), dc.Command(1, 0, -v)]  # noqa: E731
+    assert h.step() == {0: 0.0, 1: 0.0} and h.held == 1  # nothing yet
+    assert h.offer(30, c(0.25)) == "newer"
+    assert h.offer(1, c(0.5)) == "newer"  # 30 -> 1 across the wrap skips 31 and 0
+    assert h.gaps == 2 and h.superseded == 1
+    assert h.offer(31, c(0.1)) == "late"  # one of the skipped ids, after a newer one
+    assert h.offer(1, c(0.9)) == "duplicate"
+    assert h.offer(2, None) == "malformed"
+    assert h.step() == {0: 0.5, 1: -0.5}
+    assert (h.applied, h.late, h.lost) == (1, 1, 1)
+    assert h.step() == {0: 0.5, 1: -0.5} and h.held == 2
+
+
+def test_servo_node_in_real_time_mode_takes_the_newest(buses):
+    fw, pl, _ = buses
+    with ActuatorBusMaster(fw) as m, ServoBusNode(pl, lockstep=False) as n:
+        for k in range(5):  # the firmware runs faster than the plant steps: 5 commands, 1 step
+            m.send(k, {0: k / 8, 1: -k / 8})
+        assert n.poll_latest() == {0: 0.5, 1: -0.5}
+        assert n.poll_latest() == {0: 0.5, 1: -0.5}  # nothing new: held
+        with FaultyBus(fw, FaultPlan(drop_every=4)) as lossy:
+            master2 = ActuatorBusMaster(lossy)
+            for k in range(5, 8):  # frames 1..6: frame 4 (cycle 6's second) dropped
+                master2.send(k, {0: k / 8, 1: 0.0})
+                n.poll_latest()
+            master2.close()
+        ns = n.stats()
+    assert ns["mode"] == "realtime"
+    assert ns["superseded"] == 4 and ns["cycles_applied"] == 3 and ns["cycles_held"] == 2
+    assert ns["gaps"] == ns["lost"] == 1 and ns["late"] == 0
+
+
+def test_cli_arguments_shared_by_the_entry_points():
+    import argparse
+
+    ap = argparse.ArgumentParser()
+    can_bus.add_cli_arguments(ap)
+    assert can_bus.config_from_args(ap.parse_args([])) is None  # MAVLink by default
+    a = ap.parse_args(["--actuator-bus", "can", "--can-bus", "socketcan:vcan0", "--can-log", "x.blf"])
+    assert can_bus.config_from_args(a) == can_bus.BusConfig("socketcan", "vcan0")
+    assert a.can_log == "x.blf" and a.can_status_timeout == can_bus.STATUS_TIMEOUT_S
+    assert can_bus.config_from_args(ap.parse_args(["--actuator-bus", "can"])).describe() == \
+        "udp_multicast:239.74.163.2:43113"
+    with pytest.raises(ValueError):
+        can_bus.config_from_args(ap.parse_args(["--actuator-bus", "can", "--can-status-timeout", "0"]))
+    with pytest.raises(SystemExit):
+        ap.parse_args(["--actuator-bus", "serial"])

@@ -256,3 +256,14 @@ def test_transfer_id_classification_wraps(tid, expected, result):
 def test_cycle_from_time():
     assert dc.cycle_from_time_us(2_500_000, 2500.0) == 1000
     assert dc.cycle_transfer_id(1000) == 1000 % 32
+
+
+def test_firmware_side_never_imports_fcsitl():
+    import subprocess
+    import sys
+
+    code = ("import sys, firmware_model.link.dronecan_codec, firmware_model.link.can_bus; "
+            "bad = [m for m in sys.modules if m == 'fcsitl' or m.startswith('fcsitl.')]; "
+            "print(bad); sys.exit(1 if bad else 0)")
+    r = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, timeout=60)
+    assert r.returncode == 0, r.stdout + r.stderr

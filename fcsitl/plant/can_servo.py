@@ -3,8 +3,10 @@
 * :class:`CommandHold` (pure) - lockstep command bookkeeping: which ArrayCommand belongs to the
   cycle being stepped (transfer id = cycle mod 32), hold-last-command when it is missing, and
   the lost / late / early / duplicate / malformed counters.
-* :class:`ServoBusNode` - the thin python-can shell: ``poll(cycle)`` -> the commands to step
-  cycle ``cycle`` with; ``send_status(cycle, positions)`` -> one ``Status`` per servo.
+* :class:`LatestCommand` (pure) - the same for real time: step with the newest command.
+* :class:`ServoBusNode` - the thin python-can shell: ``poll(cycle)`` (lockstep) or
+  ``poll_latest()`` (real time) -> the commands to step with; ``send_status(cycle, positions)``
+  -> one ``Status`` per servo.
 
 The codec and bus glue live in :mod:`firmware_model.link` (the firmware owns its actuator-bus
 contract); this module only imports them.
@@ -146,6 +148,87 @@ class CommandHold:
         }
 
 
+class LatestCommand:
+    """Real-time (not lockstep) command bookkeeping: step with the newest command. Pure.
+
+    Without a shared cycle count the plant steps on its own clock with the newest ArrayCommand
+    received, judged by transfer id: relative to the newest accepted id ``r``, ``d = (tid - r)
+    mod 32`` of 1..16 is newer (``d - 1`` ids skipped: ``gaps``), 0 a ``duplicate``, 17..31 older
+    (``late``, discarded). Counters share the names of :class:`CommandHold`: ``cycles_applied``
+    (steps with a fresh command), ``cycles_held`` (steps with none fresh: normal when the
+    firmware runs slower than the plant), ``lost = max(0, gaps - late)`` (skipped ids that never
+    showed up), ``superseded`` (received but replaced by a newer one before a step).
+
+    Parameters
+    ----------
+    actuator_ids : iterable of int
+        Actuators this node drives.
+    initial : float
+        Command [unitless] held before the first command arrives.
+    """
+
+    def __init__(self, actuator_ids: Iterable[int] = dc.ACTUATOR_IDS, initial: float = contract.SAFE_OUTPUT):
+        self.ids = tuple(sorted(set(actuator_ids)))
+        self.command = {a: float(initial) for a in self.ids}
+        self._newest: int | None = None
+        self._pending: dict[int, float] | None = None
+        self.applied = self.held = self.late = self.duplicate = self.malformed = 0
+        self.gaps = self.superseded = self.partial = 0
+
+    @property
+    def lost(self) -> int:
+        return max(0, self.gaps - self.late)
+
+    def offer(self, transfer_id: int, commands: list[dc.Command] | None) -> str:
+        """A received command transfer; returns ``"newer"``, ``"late"``, ``"duplicate"`` or
+        ``"malformed"``."""
+        if commands is None:
+            self.malformed += 1
+            return "malformed"
+        if self._newest is not None:
+            d = (transfer_id - self._newest) % dc.TRANSFER_ID_MODULO
+            if d == 0:
+                self.duplicate += 1
+                return "duplicate"
+            if d > dc.TRANSFER_ID_MODULO // 2:
+                self.late += 1
+                return "late"
+            self.gaps += d - 1
+        if self._pending is not None:
+            self.superseded += 1
+        self._newest = transfer_id
+        self._pending = {c.actuator_id: c.value for c in commands if c.command_type == dc.COMMAND_TYPE_UNITLESS}
+        return "newer"
+
+    def step(self) -> dict[int, float]:
+        """The commands [unitless] to step with now: the newest, or the last held."""
+        if self._pending is None:
+            self.held += 1
+        else:
+            self.applied += 1
+            mine = [a for a in self.ids if a in self._pending]
+            if len(mine) < len(self.ids):
+                self.partial += 1
+            for a in mine:
+                self.command[a] = self._pending[a]
+            self._pending = None
+        return dict(self.command)
+
+    def stats(self) -> dict:
+        """Counters (JSON-ready)."""
+        return {
+            "cycles_applied": self.applied,
+            "cycles_held": self.held,
+            "lost": self.lost,
+            "late": self.late,
+            "gaps": self.gaps,
+            "superseded": self.superseded,
+            "duplicate": self.duplicate,
+            "malformed_commands": self.malformed,
+            "partial": self.partial,
+        }
+
+
 class ServoBusNode:
     """The plant's servos on the actuator bus.
 
@@ -163,12 +246,17 @@ class ServoBusNode:
         ignored.
     initial : float
         Command [unitless] held before the first command.
+    lockstep : bool
+        True: :meth:`poll` per lockstep cycle (:class:`CommandHold`); False: real time,
+        :meth:`poll_latest` (:class:`LatestCommand`).
     """
 
     def __init__(self, bus, *, log_path=None, actuator_ids: Iterable[int] = dc.ACTUATOR_IDS,
                  master_node: int = dc.FIRMWARE_NODE_ID, initial: float = contract.SAFE_OUTPUT,
-                 priority: int = dc.PRIORITY_STATUS):
+                 priority: int = dc.PRIORITY_STATUS, lockstep: bool = True):
+        self.lockstep = lockstep
         self.hold = CommandHold(actuator_ids, initial)
+        self.latest = LatestCommand(actuator_ids, initial)
         self.endpoint = can_bus.CanEndpoint(bus, (dc.ARRAY_COMMAND_DTID,), log_path,
                                             own_nodes=[dc.SERVO_NODE_ID_BASE + a for a in self.hold.ids])
         self.master_node = master_node
@@ -180,15 +268,30 @@ class ServoBusNode:
     def ids(self) -> tuple[int, ...]:
         return self.hold.ids
 
-    def _offer(self, cycle: int, t: dc.Transfer) -> str:
+    def _commands(self, t: dc.Transfer) -> list[dc.Command] | None | bool:
         if t.source_node != self.master_node:
             self.other_sources += 1
-            return "foreign"
+            return False
         try:
-            cmds = dc.unpack_array_command(t.payload)
+            return dc.unpack_array_command(t.payload)
         except dc.MalformedTransfer:
-            cmds = None
+            return None
+
+    def _offer(self, cycle: int, t: dc.Transfer) -> str:
+        cmds = self._commands(t)
+        if cmds is False:
+            return "foreign"
         return self.hold.offer(cycle, t.transfer_id, cmds)
+
+    def poll_latest(self, timeout: float = 0.0) -> dict[int, float]:
+        """Real time: read what is queued (waiting up to ``timeout`` [s, wall clock] for a first
+        transfer) and return the commands [unitless] to step with now - the newest received, or
+        the last one held (:class:`LatestCommand`)."""
+        for t in self.endpoint.receive(timeout):
+            cmds = self._commands(t)
+            if cmds is not False:
+                self.latest.offer(t.transfer_id, cmds)
+        return self.latest.step()
 
     def poll(self, cycle: int, timeout: float = 0.0) -> dict[int, float]:
         """Read command frames and close cycle ``cycle``.
@@ -244,8 +347,10 @@ class ServoBusNode:
     def stats(self) -> dict:
         """Counters for summary.json (JSON-ready): frames sent/received, lost, late, ..."""
         s = self.endpoint.stats()
-        s.update(self.hold.stats())
-        s["malformed"] += self.hold.malformed
+        core = self.hold if self.lockstep else self.latest
+        s.update(core.stats())
+        s["malformed"] += core.malformed
+        s["mode"] = "lockstep" if self.lockstep else "realtime"
         s["other_source_transfers"] = self.other_sources
         s["status_sent"] = self.status_sent
         return s

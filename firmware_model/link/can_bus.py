@@ -639,3 +639,38 @@ class ActuatorBusMaster:
 
     def __exit__(self, *exc):
         self.close()
+
+
+# --- command line (shared by the firmware, plant and sitl entry points) -----------------------
+ACTUATOR_BUSES = ("mavlink", "can")
+
+
+def add_cli_arguments(parser, *, log_default: str | None = None) -> None:
+    """Add ``--actuator-bus``, ``--can-bus``, ``--can-log`` and ``--can-status-timeout`` to an
+    :class:`argparse.ArgumentParser` (one spelling for every entry point)."""
+    g = parser.add_argument_group("CAN actuator bus (docs/can.md)")
+    g.add_argument("--actuator-bus", choices=ACTUATOR_BUSES, default="mavlink",
+                   help="where actuator commands travel: MAVLink HIL_ACTUATOR_CONTROLS (default) or "
+                        "DroneCAN ArrayCommand/Status on a CAN bus")
+    g.add_argument("--can-bus", default=DEFAULT_INTERFACE, metavar="SPEC",
+                   help="INTERFACE[:CHANNEL[:PORT]]: udp_multicast (default; loopback), udp_multicast::PORT, "
+                        "virtual[:NAME], socketcan:vcan0, socketcan:can0, slcan:/dev/ttyACM0@1000000")
+    g.add_argument("--can-log", default=log_default, metavar="PATH",
+                   help="frame log (.asc default, .blf/.csv/.log by suffix; a directory gets can.asc)")
+    g.add_argument("--can-status-timeout", type=float, default=STATUS_TIMEOUT_S, metavar="S",
+                   help=f"firmware: servo Status silence [s] that raises the failsafe (default {STATUS_TIMEOUT_S:g})")
+
+
+def config_from_args(args) -> BusConfig | None:
+    """The :class:`BusConfig` chosen by :func:`add_cli_arguments` options; None for MAVLink.
+
+    Raises
+    ------
+    ValueError
+        A bad ``--can-bus`` spec or a non-positive ``--can-status-timeout``.
+    """
+    if getattr(args, "actuator_bus", "mavlink") != "can":
+        return None
+    if not args.can_status_timeout > 0:
+        raise ValueError(f"--can-status-timeout must be > 0, got {args.can_status_timeout}")
+    return parse_bus_spec(args.can_bus)

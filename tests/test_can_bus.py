@@ -380,3 +380,25 @@ def test_cli_arguments_shared_by_the_entry_points():
         can_bus.config_from_args(ap.parse_args(["--actuator-bus", "can", "--can-status-timeout", "0"]))
     with pytest.raises(SystemExit):
         ap.parse_args(["--actuator-bus", "serial"])
+
+
+@pytest.mark.skipif(not os.path.exists("/sys/class/net/vcan0"),
+                    reason="no vcan0 link (create it as root: ip link add dev vcan0 type vcan; ip link set up vcan0)")
+def test_round_trip_on_socketcan_vcan0():
+    with ActuatorBusMaster("socketcan:vcan0") as m, ServoBusNode("socketcan:vcan0") as n:
+        m.send(0, {0: 0.5, 1: -0.25})
+        assert n.poll(0, timeout=2.0) == {0: 0.5, 1: -0.25}
+        n.send_status(0, {0: 0.5, 1: -0.25})
+        m.poll(0.0, timeout=2.0)
+        for _ in range(5):
+            if len(m.servos) == 2:
+                break
+            m.poll(0.0, timeout=2.0)
+        assert {a: r.status.position for a, r in m.servos.items()} == {0: 0.5, 1: -0.25}
+
+
+def test_bench_tool_reports_a_bad_bus(capsys):
+    from fcsitl.plant import can_servo
+
+    assert can_servo.main(["--bus", "socketcan:fcsitl_nonexistent0", "--cycles", "1"]) == 2
+    assert "cannot open CAN bus socketcan:fcsitl_nonexistent0" in capsys.readouterr().err

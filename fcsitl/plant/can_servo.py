@@ -403,14 +403,14 @@ def main(argv=None) -> int:
     ap.add_argument("--log", default=None, help="frame log (.asc default, .blf by suffix)")
     ap.add_argument("--stats", default=None, help="write counters as JSON here")
     a = ap.parse_args(argv)
-    stop = []
-    signal.signal(signal.SIGTERM, lambda *_: stop.append(1))
     try:
         cfg = can_bus.parse_bus_spec(a.bus)
         node = ServoBusNode(cfg, log_path=a.log)
     except (ValueError, OSError, can_bus.can.CanError) as e:
         print(f"error: {e}", file=sys.stderr)
         return 2
+    stop = []
+    signal.signal(signal.SIGTERM, lambda *_: stop.append(1))
     try:
         print(f"READY {cfg.describe()}", flush=True)
         n = run_echo(node, a.cycles, a.first_wait, a.wait, stop=lambda: bool(stop))

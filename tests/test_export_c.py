@@ -258,7 +258,7 @@ def test_mu_controllers_export_compile_and_pass(order, tmp_path):
         pytest.importorskip("fcsitl.design.reduce", reason="controller reduction (fcsitl.design.reduce) has not landed yet")
     from fcsitl.design.pipeline import design
 
-    out = design("mu", "pitch", order=order)
+    out = design("mu", "pitch", order=order, fast="residualize")
     c = fc.validate(out.doc, f"mu_pitch_{order or 'full'}.json")
     (e,) = export_c([c], prefix="mu_pitch")
     res = _selftest(e, tmp_path)

@@ -113,6 +113,7 @@ class Firmware:
         self.cfg = cfg
         self._log = log
         self.wall0 = time.monotonic()
+        self.run_t0 = self.wall0  # set again when run() starts
         # ---- controllers
         if not cfg.coeff_files:
             raise FirmwareError("no coefficient file given; pass --coeffs FILE[,FILE]")
@@ -800,7 +801,7 @@ class Firmware:
         if self.cfg.auto_arm and not self._auto_armed and self.link.healthy:
             self._auto_armed = True
             self.arm("auto")
-        if self.cfg.duration_s is not None and now - self.wall0 >= self.cfg.duration_s:
+        if self.cfg.duration_s is not None and now - self.run_t0 >= self.cfg.duration_s:
             self.stop_reason = self.stop_reason or "duration"
         if not self.gcs_peers and not self.static_peers:
             return
@@ -830,6 +831,8 @@ class Firmware:
         self.stop_reason = self.stop_reason or reason
 
     def run(self) -> None:
+        """Run the loop until :meth:`request_stop` (signal) or ``duration_s`` after this call."""
+        self.run_t0 = time.monotonic()
         mode = "lockstep" if self.cfg.lockstep else "realtime"
         self.log("start", mode=mode, rate_hz=f"{self.rate_hz:g}",
                  controllers=",".join(f"{a}:{c.method}/{c.order}" for a, c in self.active.items()) or "none")

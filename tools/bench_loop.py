@@ -10,8 +10,8 @@ Everything is measured in this one process, each against a baseline run here too
   second with ``python -m firmware_model --lockstep`` as a child process, against the same peer
   code talking to a bare UDP echo child process;
 * jitter: the firmware's real-time loop (``Firmware._run_realtime``: sockets, MAVLink out,
-  telemetry, armed, fed HIL_SENSOR at the loop rate by a thread of this process) at 400 Hz and
-  1 kHz, against a bare deadline loop (same select-based wait, no work) at the same rate.
+  telemetry, armed, fed HIL_SENSOR at the loop rate by a child process) run in this process at
+  400 Hz and 1 kHz, against a bare deadline loop (same select-based wait, no work) at the same rate.
 
 Usage::
 
@@ -21,12 +21,13 @@ Usage::
 from __future__ import annotations
 
 import argparse
+import gc
 import json
+import subprocess
 import select
 import socket
 import sys
 import tempfile
-import threading
 import time
 import timeit
 from pathlib import Path
@@ -121,35 +122,41 @@ def firmware_jitter(rate_hz, seconds, tmp):
     gcs.bind((contract.HOST, 0))
     enc_g = Encoder(contract.GCS_SYSID, contract.GCS_COMPID)
     gcs.sendto(enc_g.pack(enc_g.mav.heartbeat_encode(6, 8, 0, 0, 0, 3)), fw.gcs_address)  # telemetry on
-    stop = threading.Event()
-
-    def feeder():
-        enc = Encoder(contract.SIM_SYSID, contract.SIM_COMPID)
-        s = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
-        k = 0
-        period = 1.0 / rate_hz
-        t0 = time.monotonic()
-        while not stop.is_set():
-            msg = enc.mav.hil_sensor_encode(int(k * period * 1e6), 0, 0, -9.81, 0.01, 0.02, 0, 0, 0, 0, 1013, 0, 0,
-                                            20, contract.HIL_SENSOR_GYRO_BITS, 0)
-            s.sendto(enc.pack(msg), fw.hil_address)
-            k += 1
-            time.sleep(max(0.0, t0 + k * period - time.monotonic()))
-        s.close()
-
-    th = threading.Thread(target=feeder, daemon=True)
-    th.start()
+    # the plant: a child process sending HIL_SENSOR at the loop rate (no GIL sharing with the loop)
+    feeder = subprocess.Popen([sys.executable, "-c", FEEDER, str(fw.hil_address[1]), repr(rate_hz)],
+                              stdout=subprocess.PIPE, text=True, cwd=str(Path(__file__).resolve().parents[1]))
     try:
+        if feeder.stdout.readline().strip() != "GO":
+            raise RuntimeError("sensor feeder did not start")
         fw.run()
     finally:
-        stop.set()
-        th.join(2)
+        feeder.kill()
+        feeder.wait(5)
         fw.close()
         gcs.close()
+        gc.unfreeze()  # Firmware.run froze the start-up objects; give the next baseline the same heap
     st = fw.stats()
     return {"cycles": st["cycles"], "overruns": st["overruns"], "armed": st["armed"],
             **{f"jitter_{k}_us": v for k, v in st["jitter_us"].items() if k != "samples"},
             "step_p50_us": st["step_us"]["p50"]}
+
+
+FEEDER = """
+import sys, time, socket
+from firmware_model.link import contract
+from firmware_model.link.mavio import Encoder
+port, rate = int(sys.argv[1]), float(sys.argv[2])
+enc = Encoder(contract.SIM_SYSID, contract.SIM_COMPID)
+s = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
+print("GO", flush=True)
+k, period, t0 = 0, 1.0 / rate, time.monotonic()
+while True:
+    msg = enc.mav.hil_sensor_encode(int(k * period * 1e6), 0, 0, -9.81, 0.01, 0.02, 0, 0, 0, 0, 1013, 0, 0, 20,
+                                    contract.HIL_SENSOR_GYRO_BITS, 0)
+    s.sendto(enc.pack(msg), (contract.HOST, port))
+    k += 1
+    time.sleep(max(0.0, t0 + k * period - time.monotonic()))
+"""
 
 
 ECHO = """
@@ -166,8 +173,6 @@ while True:
 
 def lockstep_throughput(n, tmp):
     """Round trips per second: firmware lockstep vs a bare UDP echo process (same peer code)."""
-    import subprocess
-
     from firmware_model.testing import FirmwareProcess, Peer
 
     docs = []

@@ -22,11 +22,14 @@ each output with the float64 Python runtime). One pair of files (plus self-test)
 realizations:
   ss    state space in well-conditioned coordinates (--ss-form auto: balanced when the controller
         is minimal, else modal), anti-windup gain transformed by the same similarity: the
-        runtime's law exactly.
+        runtime's law exactly. The code stores A - I (delta form) so that integral-action
+        poles near z = 1 keep full float32 precision.
   sos   single-input controllers only: a DF2T biquad cascade in CMSIS-DSP
         arm_biquad_cascade_df2T_f32 layout {{b0, b1, b2, a1, a2}} (feedback added, scipy's a1, a2
         negated), usable by CMSIS unchanged; the anti-windup gain is carried into the cascade's
-        state (pState) coordinates and applied by NAME_update.
+        state (pState) coordinates and applied by NAME_update. In float32 the direct-form
+        a1, a2 cannot hold poles at 1 - 1e-5 (the shipped H-inf/LSDP integral action): expect
+        a refusal there; use ss, or sos with --double (arm_biquad_cascade_df2T_f64).
 
 guard rails (the export refuses, naming the file and the check):
   the rounded realization or its anti-windup loop is unstable; the rounded coefficients move

@@ -9,6 +9,7 @@ from __future__ import annotations
 import json
 import os
 import signal
+import socket
 import subprocess
 import sys
 import time
@@ -115,8 +116,24 @@ def tlog_counts(path):
 def test_default_controllers_end_to_end(tmp_path):
     """No --coeffs: the shipped default H-infinity pair is designed/loaded and flown."""
     out = tmp_path / "run"
-    code, s, err = sitl("--scenario", scenario(tmp_path), "--out", out)
+    qgc = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)  # a ground station watching live
+    qgc.bind(("127.0.0.1", 0))
+    qgc.setblocking(False)
+    try:
+        code, s, err = sitl("--scenario", scenario(tmp_path), "--out", out,
+                            "--gcs", f"udp:127.0.0.1:{qgc.getsockname()[1]}")
+        seen = set()
+        parser = mavutil.mavlink.MAVLink(None)
+        while True:
+            try:
+                data = qgc.recv(65536)
+            except BlockingIOError:
+                break
+            seen |= {m.get_type() for m in parser.parse_buffer(data) or ()}
+    finally:
+        qgc.close()
     assert code == 0, err
+    assert {"HEARTBEAT", "ATTITUDE"} <= seen  # telemetry was forwarded to the ground station
     assert s["ok"] and s["error"] is None
     assert {c["method"] for c in s["controllers"].values()} == {"hinf"}
     n = 1800
@@ -137,6 +154,10 @@ def test_default_controllers_end_to_end(tmp_path):
     hil = tlog_counts(out / "hil.tlog")
     assert hil["HIL_SENSOR"] == n and hil["HIL_STATE_QUATERNION"] == n and hil["HIL_ACTUATOR_CONTROLS"] == n
     assert hil["SET_ATTITUDE_TARGET"] == r["setpoints_sent"]
+    # and with pymavlink's own mavlogdump tool
+    dump = subprocess.run([sys.executable, "-m", "pymavlink.tools.mavlogdump", "--types", "HIL_SENSOR",
+                           str(out / "hil.tlog")], capture_output=True, text=True, timeout=120)
+    assert dump.returncode == 0 and dump.stdout.count("HIL_SENSOR {") == n
     gcs = tlog_counts(out / "gcs.tlog")
     assert gcs["HEARTBEAT"] >= 2 and gcs["COMMAND_ACK"] >= 2  # arm and disarm acknowledged
     assert json.loads((out / "summary.json").read_text()) == s

@@ -433,7 +433,7 @@ def run_sitl(opts: SitlOptions) -> tuple[int, dict]:
                       5: "arming timed out"}.get(pcode, "")
             events.append(f"plant simulator {'died' if pcode < 0 or plant_died else 'failed'} with exit code {pcode}"
                           + (f" ({reason})" if reason else ""))
-        if plant_died or pcode != 0:
+        if (plant_died or pcode != 0) and fw.poll() is None:
             # the plant is gone: the firmware must fail safe (link-loss timeout, wall clock)
             t_wait = time.monotonic() + contract.HIL_LINK_TIMEOUT_S * 4 + 2.0
             while not gcs.failsafe_seen and time.monotonic() < t_wait and fw.poll() is None:

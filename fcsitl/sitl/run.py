@@ -61,6 +61,10 @@ class SitlOptions:
     progress: bool = True
     timeout_ms: float = 100.0
     bundle: bool = True  #: one datagram per cycle (the firmware decodes every frame of a datagram)
+    #: where the plant sends the scenario's SET_ATTITUDE_TARGET: "gcs" (with a barrier, works with
+    #: every firmware version) or "hil" (first in the cycle's HIL datagram; needs a firmware that
+    #: accepts it on the plant link, docs/mavlink.md)
+    setpoint_link: str = "gcs"
     start_timeout_s: float = 30.0
     flight_timeout_s: float | None = None  #: wall-clock limit of the flight (default from duration)
     extra_plant_args: list[str] = field(default_factory=list)
@@ -359,7 +363,8 @@ def run_sitl(opts: SitlOptions) -> tuple[int, dict]:
             time.sleep(0.01)
         say(f"firmware ready: hil {ready['hil']}, gcs {ready['gcs']}, heartbeat received")
         pargv = [sys.executable, "-m", "fcsitl.plant", "--firmware", f"{hil_addr[0]}:{hil_addr[1]}",
-                 "--firmware-gcs", f"{gcs_addr[0]}:{gcs_addr[1]}", "--scenario", str(opts.scenario),
+                 "--firmware-gcs", f"{gcs_addr[0]}:{gcs_addr[1]}", "--setpoint-link", opts.setpoint_link,
+                 "--scenario", str(opts.scenario),
                  "--seed", str(opts.seed), "--loss", repr(opts.loss_pct), "--out", str(out),
                  "--wait-arm", str(opts.start_timeout_s), "--timeout-ms", repr(opts.timeout_ms),
                  "--rate", repr(af.loop_rate_hz)]

@@ -41,6 +41,17 @@ MAX_DATAGRAMS_PER_WAKE = 256
 TELEMETRY_WINDOW = 1024
 
 
+def _whole(x) -> int:
+    """A command parameter that must be a whole number, or -1 when it is not (NaN, Inf, 2.5)."""
+    try:
+        f = float(x)
+    except (TypeError, ValueError):
+        return -1
+    if not math.isfinite(f) or f != int(f):
+        return -1
+    return int(f)
+
+
 class FirmwareError(ValueError):
     """A user mistake (bad file, bad option, port in use); the message says what to fix."""
 
@@ -181,6 +192,7 @@ class Firmware:
         self.lockstep_answers = 0
         self.stale_attitude = 0
         self.tx_errors = 0
+        self.handler_errors = 0  # messages whose handler raised (a bug; logged): should stay 0
         self.period_stats = PeriodStats(self.period * 1e6)
         self.latency = RingStats()
         self.step_cost = RingStats()
@@ -372,12 +384,16 @@ class Firmware:
         self.hil_peer = addr
         for m in self.hil_dec.decode(data):
             t = m.get_type()
-            if t == "HIL_SENSOR":
-                self.on_hil_sensor(m)
-            elif t == "HIL_STATE_QUATERNION":
-                self.on_hil_state(m)
-            elif t == "SET_ATTITUDE_TARGET":  # a simulator may carry the scenario's setpoints
-                self.on_attitude_target(m)
+            try:
+                if t == "HIL_SENSOR":
+                    self.on_hil_sensor(m)
+                elif t == "HIL_STATE_QUATERNION":
+                    self.on_hil_state(m)
+                elif t == "SET_ATTITUDE_TARGET":  # a simulator may carry the scenario's setpoints
+                    self.on_attitude_target(m)
+            except Exception as e:  # noqa: BLE001 - input must never stop the loop; log it, count it
+                self.handler_errors += 1
+                self.log("hil_message_failed", type=t, error=json.dumps(f"{type(e).__name__}: {e}"))
 
     def on_hil_sensor(self, m) -> None:
         self.sensors_rx += 1
@@ -526,9 +542,9 @@ class Firmware:
         for m in self.gcs_dec.decode(data):
             try:
                 self.on_gcs_message(m, addr)
-            except (ValueError, TypeError, OverflowError) as e:  # a malformed field: drop, count
-                self.gcs_dec.bad_data += 1
-                self.log("gcs_message_dropped", type=m.get_type(), error=json.dumps(str(e)))
+            except Exception as e:  # noqa: BLE001 - input must never stop the loop; log it, count it
+                self.handler_errors += 1
+                self.log("gcs_message_failed", type=m.get_type(), error=json.dumps(f"{type(e).__name__}: {e}"))
 
     def on_gcs_message(self, m, addr) -> None:
         t = m.get_type()
@@ -616,9 +632,9 @@ class Firmware:
             else:
                 result = mavlink.MAV_RESULT_DENIED
         elif cmd == mavlink.MAV_CMD_SET_MESSAGE_INTERVAL:
-            result = self._set_interval(int(p[0]), p[1])
+            result = self._set_interval(_whole(p[0]), p[1])
         elif cmd == mavlink.MAV_CMD_GET_MESSAGE_INTERVAL:
-            mid = int(p[0])
+            mid = _whole(p[0])
             if mid in contract.STREAMS:
                 hz = self.params.get(contract.STREAMS[mid][0])
                 iv = -1 if hz == 0 else int(round(1e6 / hz))
@@ -630,7 +646,7 @@ class Firmware:
             else:
                 result = mavlink.MAV_RESULT_DENIED
         elif cmd == mavlink.MAV_CMD_REQUEST_MESSAGE:
-            mid = int(p[0])
+            mid = _whole(p[0])
             if mid in self._requestable():
                 result = mavlink.MAV_RESULT_ACCEPTED
                 after = mid
@@ -640,7 +656,7 @@ class Firmware:
             result = mavlink.MAV_RESULT_ACCEPTED
             after = mavlink.MAVLINK_MSG_ID_AUTOPILOT_VERSION
         elif cmd == mavlink.MAV_CMD_PREFLIGHT_STORAGE:
-            result = self._storage(int(p[0]))
+            result = self._storage(_whole(p[0]))
         ack = self.gcs_enc.mav.command_ack_encode(cmd, result, 0, 0, m.get_srcSystem(), m.get_srcComponent())
         self.send_gcs(ack, addr)
         if isinstance(after, int):
@@ -658,7 +674,7 @@ class Firmware:
             hz = 0.0
         elif interval_us == 0:
             hz = default_hz
-        elif interval_us > 0:
+        elif interval_us > 0 and math.isfinite(interval_us):
             hz = 1e6 / interval_us
         else:
             return mavlink.MAV_RESULT_DENIED
@@ -909,6 +925,7 @@ class Firmware:
                 "hil_rx": hd.messages,
                 "gcs_rx": gd.messages,
                 "tx_errors": self.tx_errors,
+                "handler_errors": self.handler_errors,
             },
             "failsafes": self.link.failsafes,
             "failsafe_active": self.link.failsafe,

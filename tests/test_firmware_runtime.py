@@ -130,3 +130,61 @@ def test_in_process_resent_sensor_is_answered_without_a_second_cycle(tmp_path):
     assert (fw.chain.u == u1).all() and (fw.chain.ctrls[1].ctrl.x == x1).all()
     _cycle(fw, enc, 5000, q=0.1)
     assert fw.cycles == 3 and fw.stale_attitude == 0
+
+
+def test_in_process_message_fuzz_every_command_and_param_answered(tmp_path):
+    """Well-formed messages with hostile field values: every COMMAND_LONG gets exactly one
+    COMMAND_ACK, every PARAM_SET / PARAM_REQUEST_READ exactly one PARAM_VALUE or PARAM_ERROR,
+    parameters stay in range, no handler raises, and the loop keeps cycling."""
+    import math
+    import random
+
+    from firmware_model.link import contract
+    from firmware_model.link.mavio import Decoder, Encoder
+
+    mav = contract.mavlink
+    fw, sim = _lockstep_fw(tmp_path)
+    sent = []
+    fw.send_gcs = lambda msg, addr=None: sent.append(msg)
+    gcs = Encoder(contract.GCS_SYSID, contract.GCS_COMPID)
+    dec = Decoder()
+    rnd = random.Random(4)
+    values = [math.nan, math.inf, -math.inf, 0.0, 1.0, -1.0, 2.5, 1e9, -1e9, 21196.0, 30.0, 251.0, 0.25]
+    cmds = [400, 511, 510, 512, 520, 245, 16, 22, 0, 65535]
+    names = [s.name for s in fw.params.specs] + ["", "X" * 16, "NOPE"]
+
+    def deliver(msg):
+        (m,) = dec.decode(gcs.pack(msg))
+        sent.clear()
+        fw.on_gcs_message(m, ("127.0.0.1", 9))
+        return list(sent)
+
+    t = 0
+    for i in range(600):
+        kind = i % 4
+        if kind == 0:
+            cmd = rnd.choice(cmds)
+            out = deliver(gcs.mav.command_long_encode(1, 1, cmd, 0, *(rnd.choice(values) for _ in range(7))))
+            acks = [m for m in out if m.get_type() == "COMMAND_ACK"]
+            assert len(acks) == 1 and acks[0].command == cmd
+        elif kind == 1:
+            name = rnd.choice(names)
+            out = deliver(gcs.mav.param_set_encode(1, 1, name.encode(), rnd.choice(values),
+                                                   mav.MAV_PARAM_TYPE_REAL32))
+            answers = [m for m in out if m.get_type() in ("PARAM_VALUE", "PARAM_ERROR")]
+            assert len(answers) == 1
+        elif kind == 2:
+            out = deliver(gcs.mav.param_request_read_encode(1, 1, rnd.choice(names).encode(),
+                                                            rnd.choice([-1, 0, 5, len(names), 1000, 32767, -2])))
+            assert len([m for m in out if m.get_type() in ("PARAM_VALUE", "PARAM_ERROR")]) == 1
+        else:
+            q = [rnd.choice(values) for _ in range(4)] if rnd.random() < 0.5 else [1.0, 0.0, 0.0, 0.0]
+            deliver(gcs.mav.set_attitude_target_encode(0, 1, 1, rnd.randrange(256), q,
+                                                       *(rnd.choice(values) for _ in range(4))))
+        _cycle(fw, sim, t, q=0.05)
+        t += 2500
+    assert fw.handler_errors == 0
+    for spec, v in zip(fw.params.specs, fw.params.values):
+        assert spec.lo <= v <= spec.hi, spec.name
+    assert fw.cycles > 0 and fw.lockstep_answers == 600
+    assert all(math.isfinite(u) and -1.0 <= u <= 1.0 for u in fw.chain.u)

@@ -111,10 +111,16 @@ class FirmwareProcess:
                                      stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True, env=env)
         self._reader = threading.Thread(target=self._read, daemon=True)
         self._reader.start()
-        if not self._ready.wait(self.ready_timeout):
+        if not self._ready.wait(self.ready_timeout) or self.hil is None:  # timeout, or exited first
             err = self.stop()
+            self._close_pipes()
             raise RuntimeError(f"firmware did not become ready: rc={self.proc.returncode} stderr={err!r}")
         return self
+
+    def _close_pipes(self):
+        for f in (self.proc.stdout, self.proc.stderr):
+            if f:
+                f.close()
 
     def _read(self):
         for line in self.proc.stdout:
@@ -146,9 +152,7 @@ class FirmwareProcess:
 
     def __exit__(self, *exc):
         self.stop()
-        for f in (self.proc.stdout, self.proc.stderr):
-            if f:
-                f.close()
+        self._close_pipes()
         return False
 
     def events(self, name: str) -> list[str]:

@@ -524,3 +524,23 @@ def test_realtime_jitter_is_measured(files, tmp_path):
     j = st["jitter_us"]
     assert 0.0 <= j["p50"] <= j["p99"] <= j["max"] < 1e7
     assert st["cycles"] + st["overruns"] <= 1.5 * 400 * 1.5
+
+
+def test_gcs_peer_gets_telemetry_without_speaking_first(files):
+    listener = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
+    listener.bind(("127.0.0.1", 0))
+    port = listener.getsockname()[1]
+    try:
+        with FirmwareProcess(["--coeffs", files["pi_pitch"], "--gcs-peer", f"127.0.0.1:{port}"]):
+            from firmware_model.link.mavio import Decoder
+
+            dec = Decoder(own_sysid=contract.GCS_SYSID)
+            listener.settimeout(5.0)
+            got = []
+            while not any(m.get_type() == "HEARTBEAT" for m in got):
+                data, _ = listener.recvfrom(65536)
+                got += dec.decode(data)
+            hb = next(m for m in got if m.get_type() == "HEARTBEAT")
+            assert hb.get_srcSystem() == contract.FIRMWARE_SYSID and hb.type == mavlink.MAV_TYPE_HELICOPTER
+    finally:
+        listener.close()

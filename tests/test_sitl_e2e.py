@@ -224,6 +224,35 @@ def test_plant_killed_mid_flight_fails_safe_and_is_reported(tmp_path, coeffs):
     assert_no_orphans(s)
 
 
+def test_firmware_killed_mid_flight_is_reported(tmp_path, coeffs):
+    out = tmp_path / "run"
+    argv = [sys.executable, "-m", "fcsitl", "sitl", "--coeffs", coeffs, "--out", str(out),
+            "--scenario", str(scenario(tmp_path, dur=120.0))]
+    p = subprocess.Popen(argv, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+    fw_pid = None
+    try:
+        deadline = time.monotonic() + 60
+        for line in p.stderr:
+            if "started firmware (pid" in line:
+                fw_pid = int(line.split("pid")[1].strip(" )\n"))
+            if fw_pid and line.startswith("plant: t ="):
+                os.kill(fw_pid, signal.SIGKILL)
+                break
+            assert time.monotonic() < deadline
+        _, rest = p.communicate(timeout=60)
+    finally:
+        if p.poll() is None:
+            p.kill()
+            p.wait()
+    assert p.returncode == 1
+    assert "firmware died with exit code -9 during the flight" in rest
+    s = json.loads((out / "summary.json").read_text())
+    assert not s["ok"] and s["processes"]["firmware"]["exit_code"] == -9
+    assert s["processes"]["plant"]["exit_code"] in (4, 130)  # noticed the silence, or stopped by sitl
+    assert (out / "plant.csv").exists()  # the plant still wrote what it flew
+    assert_no_orphans(s)
+
+
 def test_malformed_scenario_is_refused(tmp_path):
     bad = tmp_path / "bad.toml"
     bad.write_text("[scenario]\nname = 'x'\nduration_s = 1.0\n[[events]]\ntime_s = 0.1\naxis = 'pitch'\n"

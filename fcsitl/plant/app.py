@@ -5,6 +5,7 @@ from __future__ import annotations
 import argparse
 import json
 import os
+import signal
 import sys
 
 from firmware_model.link import contract
@@ -35,6 +36,8 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument("--max-resends", type=int, default=3, help="re-sends per cycle before stepping on (default 3)")
     p.add_argument("--dead-after", type=int, default=50,
                    help="consecutive unanswered cycles that end the flight (default 50)")
+    p.add_argument("--dead-time", type=float, default=2.0, metavar="S",
+                   help="... or this many wall seconds without an answer (default 2)")
     p.add_argument("--connect-timeout", type=float, default=10.0, metavar="S", help="wait for the first answer [s]")
     p.add_argument("--wait-arm", type=float, default=0.0, metavar="S",
                    help="hold at t = 0 until the firmware reports armed, at most S seconds (default: do not wait)")
@@ -65,8 +68,8 @@ def run(args) -> int:
 
     if not 0.0 <= args.loss < 100.0:
         raise FcsitlError(f"--loss must be a percentage in [0, 100), got {args.loss}")
-    if args.timeout_ms <= 0 or args.max_resends < 0 or args.dead_after < 1:
-        raise FcsitlError("--timeout-ms must be > 0, --max-resends >= 0 and --dead-after >= 1")
+    if args.timeout_ms <= 0 or args.max_resends < 0 or args.dead_after < 1 or args.dead_time <= 0:
+        raise FcsitlError("--timeout-ms and --dead-time must be > 0, --max-resends >= 0 and --dead-after >= 1")
     af = load_airframe(args.airframe)
     scn = load_scenario(args.scenario)
     rate = float(args.rate or af.loop_rate_hz)
@@ -81,6 +84,7 @@ def run(args) -> int:
         timeout_s=args.timeout_ms / 1000.0,
         max_resends=args.max_resends,
         dead_after=args.dead_after,
+        dead_time_s=args.dead_time,
         connect_timeout_s=args.connect_timeout,
         wait_arm_s=args.wait_arm,
         bundle=args.bundle,
@@ -99,12 +103,17 @@ def run(args) -> int:
     host, port = sim.address
     print(f"READY sim={host}:{port} firmware={cfg.firmware[0]}:{cfg.firmware[1]} "
           f"mode={'lockstep' if cfg.lockstep else 'realtime'} rate_hz={rate:g} cycles={core.n}", flush=True)
+    def _terminate(signum, frame):
+        raise KeyboardInterrupt  # SIGTERM: end the flight like ^C, still writing the files
+
+    old_handler = signal.signal(signal.SIGTERM, _terminate)
     try:
         code = sim.run()
     except KeyboardInterrupt:
         sim.stats.aborted = "interrupted"
         code = 130
     finally:
+        signal.signal(signal.SIGTERM, old_handler)
         sim.close()
     st = sim.stats
     print(f"DONE exit={code} cycles={st.cycles} sim_s={st.sim_s:.3f} wall_s={st.wall_s:.3f} "

@@ -5,7 +5,7 @@ Lockstep (default): the simulator owns time. Per cycle it sends the cycle's fram
 within ``timeout_s`` it re-sends the same bytes (the firmware answers a repeated ``time_usec``
 without running its controller again), up to ``max_resends`` times, and then steps on with the
 last controls. Every event is counted; after ``dead_after`` cycles in a row without an answer
-the flight is aborted (the firmware is gone): the simulator never deadlocks.
+(or ``dead_time_s`` of wall time without one) the flight is aborted (the firmware is gone): the simulator never deadlocks.
 
 Real time (``lockstep=False``): the simulator steps on the wall clock at the loop rate, sends
 each cycle's frames and applies the latest controls received.
@@ -54,6 +54,7 @@ class LinkConfig:
     timeout_s: float = 0.02  #: wait for an answer before re-sending
     max_resends: int = 3  #: re-sends per cycle before stepping on with the last controls
     dead_after: int = 50  #: consecutive unanswered cycles that end the flight
+    dead_time_s: float = 2.0  #: ... or this much wall time without any answer, whichever comes first
     connect_timeout_s: float = 10.0  #: wait this long for the very first answer
     wait_arm_s: float = 0.0  #: > 0: hold at t = 0 until the firmware reports armed (at most this long)
     bundle: bool = False  #: send a cycle's frames in one datagram
@@ -362,6 +363,7 @@ class Simulator:
         u_roll, u_pitch = core.u
         armed = False
         armed_once = False
+        silent_since = 0.0
         t_start = time.perf_counter()
         cpu0 = time.process_time()
         last = [t_start]
@@ -404,7 +406,9 @@ class Simulator:
                 st.stepped_on += 1
                 unanswered += 1
                 st.max_unanswered_run = max(st.max_unanswered_run, unanswered)
-                if unanswered >= cfg.dead_after:
+                if unanswered == 1:
+                    silent_since = time.perf_counter()
+                if unanswered >= cfg.dead_after or time.perf_counter() - silent_since >= cfg.dead_time_s:
                     return self._abort(k, t_start, f"the firmware stopped answering at t = {k / core.rate_hz:.3f} s",
                                        EXIT_FIRMWARE_LOST)
                 core.finish_cycle(False, u_roll, u_pitch, armed)
@@ -494,7 +498,7 @@ class Simulator:
                 st.aborted = "the firmware never sent controls"
                 st.cycles = k + 1
                 return EXIT_NO_FIRMWARE
-            if last_rx is not None and time.perf_counter() - last_rx > cfg.dead_after * dt + 1.0:
+            if last_rx is not None and time.perf_counter() - last_rx > min(cfg.dead_after * dt + 1.0, cfg.dead_time_s):
                 st.aborted = f"the firmware stopped sending controls at t = {k * dt:.3f} s"
                 st.cycles = k + 1
                 st.sim_s = (k + 1) * dt

@@ -427,6 +427,8 @@ def run_sitl(opts: SitlOptions) -> tuple[int, dict]:
                 say("disarmed")
             # stop the firmware now, before its link-loss timeout sees the finished plant
             fcode = fw.stop(10.0)
+        if done is None and fw.poll() is not None and plant.poll() is None:
+            plant.stop(10.0)  # the firmware is gone: end the flight now (the plant writes its files)
         try:
             pcode = plant.p.wait(30.0)
         except subprocess.TimeoutExpired:
@@ -435,7 +437,7 @@ def run_sitl(opts: SitlOptions) -> tuple[int, dict]:
         plant_died = done is None and not events
         if pcode != 0:
             reason = {3: "the firmware never answered", 4: "the firmware stopped answering",
-                      5: "arming timed out"}.get(pcode, "")
+                      5: "arming timed out", 130: "stopped"}.get(pcode, "")
             events.append(f"plant simulator {'died' if pcode < 0 or plant_died else 'failed'} with exit code {pcode}"
                           + (f" ({reason})" if reason else ""))
         if (plant_died or pcode != 0) and fw.poll() is None:

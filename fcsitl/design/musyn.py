@@ -1,0 +1,466 @@
+"""µ-synthesis by D-K iteration (thesis chapter 5, MATLAB ``dkit``/``musyn``).
+
+Each iteration
+
+1. **K step** — H∞ synthesis (γ bisection on SLICOT SB10FD with the achieved norm checked, then
+   the central controller at ``(1 + gamma_rel)·γ_opt``) on the scaled plant
+   ``diag(D(s), I) P diag(D(s)⁻¹, I)``;
+2. **analysis** — µ upper bound of ``F_l(P, K)(jω)`` on the frequency grid with its pointwise
+   D scalings (AB13MD); the peak is the iteration's "peak µ";
+3. **D step** — each block's scaling ``d_i(ω)`` (normalized to the performance block) is fitted
+   by a stable, minimum-phase rational ``D_i(s)`` (SLICOT SB10YD); the order of each fit is the
+   lowest (≤ ``max_dorder``) whose fitted scaling keeps the scaled bound within ``fit_tol`` of
+   the pointwise optimum.
+
+``mode='complex'`` treats the real parameters as complex scalars (what the thesis's ``dkit`` did;
+MATLAB ``musyn``'s default); ``mode='mixed'`` takes the D scalings from the mixed real/complex
+upper bound (the real blocks' G scalings are computed but not fitted — the K step sees D only),
+and reports the mixed µ as the peak. In both modes the info also holds the mixed-µ peak.
+
+The thesis's block structure (real δm, δc, δk and the 1×2 full performance block) is the default.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Callable, Sequence
+
+import control as ct
+import numpy as np
+import slycot
+
+from ..analysis.mu import RP_BLOCKS, Block, _complexified, frequency_response, mu_upper, parse_blocks
+from ..errors import DesignError, FcsitlError
+
+__all__ = ["hinf_kstep", "fit_dscale", "scaled_plant", "dk_iteration", "format_iterations"]
+
+
+def _try_gamma(P, g, nmeas, ncon):
+    """Central controller at γ (SB10FD) if it exists, stabilizes P and achieves ‖F_l‖∞ < γ."""
+    A, B, C, D = (np.asarray(X, float) for X in (P.A, P.B, P.C, P.D))
+    n, m, p = A.shape[0], B.shape[1], C.shape[0]
+    try:
+        Ak, Bk, Ck, Dk, _ = slycot.sb10fd(n, m, p, ncon, nmeas, g, A, B, C, D)
+    except Exception:
+        return None, np.inf
+    K = ct.ss(Ak, Bk, Ck, Dk)
+    cl = P.lft(K, nu=ncon, ny=nmeas)
+    if cl.nstates and np.max(np.linalg.eigvals(cl.A).real) >= 0:
+        return None, np.inf
+    nrm = float(ct.linfnorm(cl)[0])
+    if not nrm < g * (1 + 1e-6):
+        return None, nrm
+    return K, nrm
+
+
+def hinf_kstep(P: ct.StateSpace, nmeas: int = 1, ncon: int = 1, gamma_rel: float = 0.01,
+               rel_tol: float = 2e-3):
+    """H∞ controller for ``P`` near the optimal γ.
+
+    γ is bisected (log scale, relative accuracy ``rel_tol``) on the test "SLICOT SB10FD returns a
+    controller, the loop is stable and ‖F_l(P, K)‖∞ < γ" — SB10AD's own optimal γ is not used
+    because with the thesis's ``D11 ≠ 0`` it reports a γ that its controller does not achieve
+    (27.4 reported vs 66.5 achieved for the pitch plant; the optimum is ≈ 61.4). The controller
+    returned is the central one at ``(1 + gamma_rel)`` times the smallest passing γ.
+
+    Returns
+    -------
+    (K, gamma_achieved) : (control.StateSpace, float)
+        ``gamma_achieved`` is ‖F_l(P, K)‖∞.
+
+    Raises
+    ------
+    DesignError
+        If no γ up to 1e8 passes (check D12/D21 rank and imaginary-axis zeros).
+    """
+    hi = 1.0
+    K, nrm = _try_gamma(P, hi, nmeas, ncon)
+    lo = 0.0
+    while K is None:
+        lo = hi
+        hi *= 4.0
+        if hi > 1e8:
+            raise DesignError("H∞ K step: no γ up to 1e8 passes; check D12/D21 rank and jω-axis zeros of the scaled plant")
+        K, nrm = _try_gamma(P, hi, nmeas, ncon)
+    if lo == 0.0:
+        lo = hi
+        while lo > 1e-6:
+            lo /= 4.0
+            Kl, nl = _try_gamma(P, lo, nmeas, ncon)
+            if Kl is None:
+                break
+            hi, K, nrm = lo, Kl, nl
+        else:
+            return K, nrm
+    while hi / lo - 1.0 > rel_tol:
+        mid = np.sqrt(lo * hi)
+        Km, nm = _try_gamma(P, mid, nmeas, ncon)
+        if Km is None:
+            lo = mid
+        else:
+            hi, K, nrm = mid, Km, nm
+    if gamma_rel > 0:
+        Kr, nr = _try_gamma(P, hi * (1 + gamma_rel), nmeas, ncon)
+        if Kr is not None:
+            return Kr, nr
+    return K, nrm
+
+
+def _logmag_params(p, w, n):
+    """log|D(jω)| for the section parametrization (see :func:`fit_dscale`)."""
+    s = 1j * w
+    val = np.full(w.shape, p[0])
+    k = 1
+    if n % 2:
+        z, q = np.exp(p[1]), np.exp(p[2])
+        val += np.log(np.abs(s + z)) - np.log(np.abs(s + q))
+        k = 3
+    for _ in range(n // 2):
+        wz, zz, wp, zp = np.exp(p[k:k + 4])
+        val += np.log(np.abs(wz * wz - w * w + 2j * zz * wz * w)) - np.log(np.abs(wp * wp - w * w + 2j * zp * wp * w))
+        k += 4
+    return val
+
+
+def _params_to_ss(p, n) -> ct.StateSpace:
+    num = np.array([np.exp(p[0])])
+    den = np.array([1.0])
+    k = 1
+    if n % 2:
+        num = np.polymul(num, [1.0, np.exp(p[1])])
+        den = np.polymul(den, [1.0, np.exp(p[2])])
+        k = 3
+    for _ in range(n // 2):
+        wz, zz, wp, zp = np.exp(p[k:k + 4])
+        num = np.polymul(num, [1.0, 2 * zz * wz, wz * wz])
+        den = np.polymul(den, [1.0, 2 * zp * wp, wp * wp])
+        k += 4
+    if n == 0:
+        return ct.ss([], [], [], [[float(num[0])]])
+    sys = ct.ss(ct.tf(num, den))
+    return ct.ss(sys.A, sys.B, sys.C, sys.D)
+
+
+def fit_dscale(omega, d, order: int, weight=None) -> ct.StateSpace:
+    """Fit ``|D(jω)| ≈ d(ω)`` by a stable, minimum-phase, biproper SISO system of ``order``.
+
+    Weighted least squares on the log magnitude (scipy ``least_squares``) over a product of
+    first- and second-order sections ``k·(s+z)/(s+p)·Π(s²+2ζ_z ω_z s+ω_z²)/(s²+2ζ_p ω_p s+ω_p²)``
+    with every parameter positive (so the fit is stable and minimum phase by construction),
+    started from log-spaced sections and from SLICOT SB10YD's fit; the best is kept.
+
+    Parameters
+    ----------
+    omega : (nf,) array, rad/s, increasing
+    d : (nf,) positive array
+    order : int ≥ 0
+    weight : (nf,) array, optional
+        Non-negative weights (D-K uses ``(µ(ω)/µ_peak)⁴`` to fit hardest where µ is large).
+
+    Returns
+    -------
+    control.StateSpace
+    """
+    from scipy.optimize import least_squares
+
+    omega = np.asarray(omega, float)
+    d = np.asarray(d, float)
+    if np.any(d <= 0) or not np.all(np.isfinite(d)):
+        raise DesignError("D scalings must be positive and finite to fit")
+    n = int(order)
+    if n < 0:
+        raise FcsitlError("D-scale order must be >= 0")
+    wgt = np.ones_like(d) if weight is None else np.asarray(weight, float)
+    sw = np.sqrt(np.maximum(wgt, 0) + 1e-6)
+    ld = np.log(d)
+    k0 = float(np.sum(wgt * ld) / np.sum(wgt)) if np.sum(wgt) > 0 else float(ld.mean())
+    if n == 0:
+        return ct.ss([], [], [], [[float(np.exp(k0))]])
+    lw = np.log(omega)
+    lo, hi = lw[0], lw[-1]  # keep every corner inside the data: flat (biproper) beyond it
+
+    def resid(p):
+        return sw * (_logmag_params(p, omega, n) - ld)
+
+    npar = 1 + (2 if n % 2 else 0) + 4 * (n // 2)
+    lb = np.full(npar, -np.inf)
+    ub = np.full(npar, np.inf)
+    k = 1
+    if n % 2:
+        lb[1:3], ub[1:3] = lo, hi
+        k = 3
+    for _ in range(n // 2):
+        lb[k:k + 4] = [lo, np.log(0.05), lo, np.log(0.05)]
+        ub[k:k + 4] = [hi, np.log(20.0), hi, np.log(20.0)]
+        k += 4
+    starts = []
+    centers = np.linspace(lw[0], lw[-1], n + 2)[1:-1]
+    for shift in (-0.3, 0.3):
+        p = [k0]
+        if n % 2:
+            p += [centers[0] + shift, centers[0] - shift]
+        for j in range(n // 2):
+            c = centers[min(j + (n % 2), len(centers) - 1)]
+            p += [c + shift, np.log(0.7), c - shift, np.log(0.7)]
+        starts.append(np.clip(np.array(p), lb + 1e-9, ub - 1e-9))
+    best = None
+    for p0 in starts:
+        try:
+            r = least_squares(resid, p0, bounds=(lb, ub), method="trf", max_nfev=200 * npar, x_scale=1.0)
+        except Exception:
+            continue
+        if best is None or r.cost < best.cost:
+            best = r
+    if best is None:
+        raise DesignError(f"could not fit the D scaling at order {n}")
+    return _params_to_ss(best.x, n)
+
+
+def _inv(sys: ct.StateSpace) -> ct.StateSpace:
+    A, B, C, D = (np.asarray(X, float) for X in (sys.A, sys.B, sys.C, sys.D))
+    Di = np.linalg.inv(D)
+    if A.size == 0:
+        return ct.ss([], [], [], Di)
+    return ct.ss(A - B @ Di @ C, B @ Di, -Di @ C, Di)
+
+
+def scaled_plant(P: ct.StateSpace, Ds: Sequence[ct.StateSpace], blocks, nmeas: int = 1, ncon: int = 1) -> ct.StateSpace:
+    """``diag(D_L(s), I) P diag(D_R(s)⁻¹, I)`` with ``D_i`` per block (``D_i I`` on the block's
+    ``cols`` outputs of P and ``D_i⁻¹ I`` on its ``rows`` inputs)."""
+    blocks = parse_blocks(blocks)
+    left, right = [], []
+    for b, D in zip(blocks, Ds):
+        left += [D] * b.cols
+        right += [_inv(D)] * b.rows
+    left += [ct.ss([], [], [], [[1.0]])] * nmeas
+    right += [ct.ss([], [], [], [[1.0]])] * ncon
+    L = ct.append(*left)
+    R = ct.append(*right)
+    S = ct.series(R, P, L)
+    return ct.ss(S.A, S.B, S.C, S.D)
+
+
+def _scaled_norm(Mf, blocks, dvals):
+    """max_ω σ̄(D_L M D_R⁻¹) for per-block complex scalings dvals (nf, nblocks)."""
+    dl = np.concatenate([np.repeat(dvals[:, [i]], b.cols, axis=1) for i, b in enumerate(blocks)], axis=1)
+    dr = np.concatenate([np.repeat(dvals[:, [i]], b.rows, axis=1) for i, b in enumerate(blocks)], axis=1)
+    S = dl[:, :, None] * Mf / dr[:, None, :]
+    return np.linalg.norm(S, ord=2, axis=(1, 2))
+
+
+def _mu_grid(Mf, blocks):
+    up, dd = [], []
+    for k in range(Mf.shape[0]):
+        r = mu_upper(Mf[k], blocks)
+        up.append(r.value)
+        dd.append(r.d)
+    return np.array(up), np.array(dd)
+
+
+def dk_iteration(
+    P: ct.StateSpace,
+    nmeas: int = 1,
+    ncon: int = 1,
+    blocks=RP_BLOCKS,
+    *,
+    max_iter: int = 6,
+    tol: float = 0.005,
+    mode: str = "complex",
+    omega=None,
+    max_dorder: int = 4,
+    fit_tol: float = 0.03,
+    gamma_rel: float = 0.01,
+    fit_power: float = 4.0,
+    candidates: bool = True,
+    progress: Callable[[dict], None] | None = None,
+):
+    """µ-synthesis by D-K iteration.
+
+    Parameters
+    ----------
+    P : control.StateSpace
+        Generalized plant, inputs [Δ outputs..., exogenous..., u], outputs
+        [Δ inputs..., errors..., y]; the uncertainty+performance channels are described by
+        ``blocks`` (default: thesis RP structure, real δm, δc, δk and a 1×2 full block).
+    nmeas, ncon : int
+        Measurements (controller inputs) and controls (last outputs / inputs of P).
+    blocks : block structure
+        See :mod:`fcsitl.analysis.mu`. The last block is the performance block (its scaling is 1).
+    max_iter : int
+        Maximum number of D-K iterations.
+    tol : float
+        Stop when the peak µ improves by less than ``tol`` (relative) on the previous iteration.
+    mode : {'complex', 'mixed'}
+        'complex': real blocks treated as complex (thesis ``dkit``); 'mixed': D scalings from the
+        mixed µ upper bound (G not fitted) and the mixed µ as the peak.
+    omega : array_like, optional
+        Frequency grid [rad/s] for analysis and fitting (default 120 points, 1e-3 … 1e3).
+    max_dorder : int
+        Highest order of each fitted D scaling.
+    fit_tol : float
+        Accept the lowest fit order whose scaled bound peak is within ``fit_tol`` of the pointwise
+        optimum.
+    gamma_rel : float
+        K step at ``(1 + gamma_rel)`` times the optimal γ.
+    fit_power : float
+        The D fits weight frequency ω by ``(µ(ω)/µ_peak)**fit_power``.
+    candidates : bool
+        Automatic order choice by trial: besides the lowest per-block orders meeting ``fit_tol``,
+        fit every block at each order 1 … ``max_dorder``, run the K step for each candidate and
+        keep the one with the lowest peak µ (costs one K step per candidate).
+    progress : callable, optional
+        Called with each iteration's summary dict.
+
+    Returns
+    -------
+    K : control.StateSpace
+        The controller of the iteration with the smallest peak µ.
+    info : dict
+        ``iterations`` (list of ``{iteration, controller_order, dscale_order, gamma, peak_mu,
+        peak_mu_mixed, peak_frequency_rad_s, fit_orders}``; ``dscale_order`` counts the states of
+        D and D⁻¹ together, as the thesis's "Total D-Scale Order"), ``best_iteration``, ``mode``,
+        ``omega``, ``stopped`` (reason).
+    """
+    if mode not in ("complex", "mixed"):
+        raise FcsitlError(f"mode must be 'complex' or 'mixed', got {mode!r}")
+    if max_iter < 1:
+        raise FcsitlError("max_iter must be at least 1")
+    blocks = parse_blocks(blocks)
+    if blocks[-1].kind == "real":
+        raise FcsitlError("the last block must be the (complex) performance block")
+    omega = np.logspace(-3, 3, 120) if omega is None else np.asarray(omega, float)
+    n_lo = n_hi = 8
+    omega_x = np.concatenate([np.geomspace(omega[0] * 1e-3, omega[0], n_lo, endpoint=False),
+                              np.geomspace(omega[-1] * 1e3, omega[-1], n_hi, endpoint=False)[::-1]])
+    cblocks = _complexified(blocks)
+    dblocks = cblocks if mode == "complex" else blocks
+    nb = len(blocks)
+    one = ct.ss([], [], [], [[1.0]])
+    Ds = [one] * nb
+    orders = [0] * nb
+    iters = []
+    best = None
+    stopped = "max_iter"
+    prev_peak = None
+    def k_and_analysis(Ds):
+        Ps = scaled_plant(P, Ds, blocks, nmeas, ncon)
+        K, gam = hinf_kstep(Ps, nmeas, ncon, gamma_rel)
+        M = P.lft(K, nu=ncon, ny=nmeas)
+        if M.nstates and np.max(np.linalg.eigvals(M.A).real) >= 0:
+            return None
+        M = ct.ss(M.A, M.B, M.C, M.D)
+        Mf = frequency_response(M, omega)
+        up_c, dd = _mu_grid(Mf, dblocks)
+        return {"K": K, "gamma": gam, "Mf": Mf, "Mx": frequency_response(M, omega_x), "up": up_c, "dd": dd,
+                "peak": float(up_c.max())}
+
+    def fit_set(cur_state, order_rule):
+        """Fit every non-performance block; order_rule None = lowest order meeting fit_tol,
+        an int = that order for every block. Returns (Ds, orders, predicted ratio)."""
+        Mf, Mx, up_c = cur_state["Mf"], cur_state["Mx"], cur_state["up"]
+        dd = cur_state["dd"] / cur_state["dd"][:, [-1]]
+        target = float(up_c.max())
+        cur = dd.astype(complex)
+        cur_x = np.vstack([np.repeat(dd[:1], n_lo, axis=0), np.repeat(dd[-1:], n_hi, axis=0)]).astype(complex)
+        Ds_new, orders_new = [], []
+        ratio_all = 1.0
+        for i in range(nb - 1):
+            chosen = None
+            rng_n = range(0, max_dorder + 1) if order_rule is None else [order_rule]
+            for n in rng_n:
+                try:
+                    Di = fit_dscale(omega, dd[:, i], n, weight=(up_c / target) ** fit_power)
+                except DesignError:
+                    continue
+                trial = cur.copy()
+                trial[:, i] = frequency_response(Di, omega)[:, 0, 0]
+                trial_x = cur_x.copy()
+                trial_x[:, i] = frequency_response(Di, omega_x)[:, 0, 0]
+                ratio = max(_scaled_norm(Mf, cblocks, trial).max(), _scaled_norm(Mx, cblocks, trial_x).max()) / target
+                if chosen is None or ratio < chosen[0] - 1e-9:
+                    chosen = (ratio, Di, n)
+                if ratio <= 1 + fit_tol:
+                    break
+            if chosen is None:
+                return None
+            ratio_all, Di, n = chosen
+            cur[:, i] = frequency_response(Di, omega)[:, 0, 0]
+            cur_x[:, i] = frequency_response(Di, omega_x)[:, 0, 0]
+            Ds_new.append(Di)
+            orders_new.append(n)
+        return Ds_new + [one], orders_new + [0], ratio_all
+
+    state = k_and_analysis(Ds)
+    if state is None:
+        raise DesignError("D-K iteration 1: the H∞ controller does not stabilize P")
+    n_candidates = 0
+    for it in range(1, max_iter + 1):
+        K, up_c, Mf = state["K"], state["up"], state["Mf"]
+        up_mixed = up_c if mode == "mixed" else np.array([mu_upper(Mf[k], blocks).value for k in range(len(omega))])
+        peak = state["peak"]
+        row = {
+            "iteration": it,
+            "controller_order": int(K.nstates),
+            "dscale_order": int(2 * sum(orders)),
+            "gamma": float(state["gamma"]),
+            "peak_mu": peak,
+            "peak_mu_mixed": float(up_mixed.max()),
+            "peak_frequency_rad_s": float(omega[int(up_c.argmax())]),
+            "fit_orders": list(orders[:-1]),
+            "candidates_tried": n_candidates,
+        }
+        iters.append(row)
+        if progress is not None:
+            progress(row)
+        if best is None or peak < best[0]:
+            best = (peak, K, it)
+        if prev_peak is not None and abs(prev_peak - peak) <= tol * prev_peak:
+            stopped = "tolerance"
+            break
+        if best[2] <= it - 2:
+            stopped = "peak µ did not improve for two iterations"
+            break
+        prev_peak = peak
+        if it == max_iter:
+            break
+        # D step: candidate fits (automatic per-block orders, and uniform orders 1..max_dorder);
+        # each is tried through the next K step and the one with the lowest peak µ is kept
+        rules = [None] + list(range(1, max_dorder + 1)) if candidates else [None]
+        nxt = None
+        n_candidates = 0
+        for rule in rules:
+            fs = fit_set(state, rule)
+            if fs is None:
+                continue
+            Ds_c, orders_c, _ = fs
+            if nxt is not None and orders_c == nxt[1]:
+                continue
+            try:
+                st = k_and_analysis(Ds_c)
+            except DesignError:
+                st = None
+            n_candidates += 1
+            if st is not None and (nxt is None or st["peak"] < nxt[2]["peak"]):
+                nxt = (Ds_c, orders_c, st)
+        if nxt is None:
+            stopped = "no D fit led to a stabilizing K step"
+            break
+        Ds, orders, state = nxt
+    _, K, bi = best
+    return K, {"iterations": iters, "best_iteration": bi, "mode": mode, "omega": omega, "stopped": stopped}
+
+
+def format_iterations(iters: list[dict], mode: str | None = None) -> str:
+    """Iteration summary like the thesis's Tables 7/8."""
+    head = ["Iteration #", "Controller Order", "Total D-Scale Order", "Gamma Achieved", "Peak mu-Value"]
+    cols = [[str(r["iteration"]) for r in iters], [str(r["controller_order"]) for r in iters],
+            [str(r["dscale_order"]) for r in iters], [f"{r['gamma']:.4g}" for r in iters],
+            [f"{r['peak_mu']:.4g}" for r in iters]]
+    w = max(len(h) for h in head)
+    lines = []
+    if mode:
+        lines.append(f"D-K iteration summary (mode={mode}: "
+                     + ("real parameters treated as complex" if mode == "complex" else "mixed real/complex D scalings")
+                     + ")")
+    for h, c in zip(head, cols):
+        lines.append(h.ljust(w) + "  " + "  ".join(x.rjust(8) for x in c))
+    return "\n".join(lines)

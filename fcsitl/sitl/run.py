@@ -71,13 +71,22 @@ class SitlOptions:
     log: object = None  #: stream for progress lines (default stderr)
 
 
-def _pdeathsig():  # runs in the child before exec
+def _libc_prctl():
+    """libc's prctl, resolved in the parent (no dlopen after fork)."""
     try:
         import ctypes
 
-        ctypes.CDLL("libc.so.6", use_errno=True).prctl(1, signal.SIGTERM)  # PR_SET_PDEATHSIG
+        return ctypes.CDLL(None, use_errno=True).prctl
     except Exception:
-        pass
+        return None
+
+
+_PRCTL = _libc_prctl() if sys.platform.startswith("linux") else None
+
+
+def _pdeathsig():  # runs in the child before exec: SIGTERM when the orchestrator dies
+    if _PRCTL is not None:
+        _PRCTL(1, signal.SIGTERM)  # PR_SET_PDEATHSIG
 
 
 class Proc:
@@ -87,7 +96,7 @@ class Proc:
         self.name = name
         self.argv = argv
         kw = {}
-        if sys.platform.startswith("linux"):
+        if _PRCTL is not None:
             kw["preexec_fn"] = _pdeathsig
         self.p = subprocess.Popen(argv, stdout=subprocess.PIPE, stderr=stderr, stdin=subprocess.DEVNULL,
                                   text=True, bufsize=1, cwd=cwd, **kw)
@@ -339,6 +348,12 @@ def run_sitl(opts: SitlOptions) -> tuple[int, dict]:
     }
     fw = plant = gcs = None
     fw_err = open(out / "firmware.stderr", "w")
+    old_term = None
+    if threading.current_thread() is threading.main_thread():
+        def _term(signum, frame):
+            raise KeyboardInterrupt  # SIGTERM: clean up both processes like ^C
+
+        old_term = signal.signal(signal.SIGTERM, _term)
     code = 1
     events: list[str] = []
     try:
@@ -460,6 +475,8 @@ def run_sitl(opts: SitlOptions) -> tuple[int, dict]:
         for p in (plant, fw):
             if p is not None and p.poll() is None:
                 p.stop(5.0)
+        if old_term is not None:
+            signal.signal(signal.SIGTERM, old_term)
         if gcs is not None:
             summary["gcs_link"] = {"packets_rx": gcs.packets, "heartbeats": gcs.heartbeats,
                                    "failsafe_seen": gcs.failsafe_seen, "statustexts": gcs.statustexts[-20:]}

@@ -225,3 +225,17 @@ def test_framing_identical_to_pymavlink():
     assert list(mf.frames(bytes(bad)))[0][3] is None  # bad CRC detected
     both = list(mf.frames(b"\x00garbage" + raw + raw))
     assert [f[0] for f in both] == [-1, 93, 93]
+
+
+def test_scenario_perturbation_reaches_the_plant(af):
+    """build_plant applies the scenario's wn/zeta percentages and delay."""
+    scn = loads_scenario("[scenario]\nname='p'\nduration_s=1.0\n[plant]\nservo='ideal'\ndelay_s=0.005\n"
+                         "[plant.pitch]\nwn_pct=30.0\nzeta_pct=-25.0\n")
+    m = build_plant(af, scn, RATE)
+    n = 300
+    u = np.zeros((n, 2))
+    u[10:, 1] = 0.1
+    y = run(m, u)
+    Gd = ct.sample_system(plant_from_percent(af.axis("pitch"), 30.0, -25.0), DT, "zoh")
+    _, yl = ct.forced_response(Gd, np.arange(n) * DT, np.concatenate([np.zeros(2), u[:-2, 1]]))
+    assert np.max(np.abs(y[:, 1] - yl)) < 1e-12

@@ -297,3 +297,31 @@ def test_realtime_mode_flies(tmp_path, coeffs):
     fw = json.loads((tmp_path / "run" / "firmware_stats.json").read_text())
     assert fw["mode"] == "realtime" and fw["cycles"] > 0
     assert_no_orphans(s)
+
+
+def test_attitude_mode_steps(tmp_path, coeffs):
+    """Attitude setpoints (SET_ATTITUDE_TARGET with a quaternion) through the firmware's outer loop."""
+    scn = tmp_path / "att.toml"
+    scn.write_text("[scenario]\nname = 'att'\nduration_s = 3.0\nmode = 'attitude'\n"
+                   "[[events]]\ntime_s = 0.2\naxis = 'pitch'\nkind = 'step'\namplitude = 5\nunit = 'deg'\n"
+                   "[[events]]\ntime_s = 0.2\naxis = 'roll'\nkind = 'step'\namplitude = -3\nunit = 'deg'\n")
+    out = tmp_path / "run"
+    code, s, err = sitl("--coeffs", coeffs, "--scenario", scn, "--out", out)
+    assert code == 0, err
+    for ax in ("pitch", "roll"):
+        st = s["axes"][ax]["step"]
+        assert abs(st["final_error"]) < 0.05 * abs(st["amplitude"])  # the angle reached the command
+    m = mavutil.mavlink_connection(str(out / "hil.tlog"), dialect="common")
+    sp = m.recv_match(type="SET_ATTITUDE_TARGET")
+    assert not sp.type_mask & 128  # attitude used
+    while sp is not None and sp.q[0] == 1.0:
+        sp = m.recv_match(type="SET_ATTITUDE_TARGET")
+    roll, pitch, _ = contract_euler(sp.q)
+    assert pitch == pytest.approx(np.radians(5), abs=1e-6) and roll == pytest.approx(np.radians(-3), abs=1e-6)
+    assert_no_orphans(s)
+
+
+def contract_euler(q):
+    from firmware_model.link.contract import euler_from_quaternion
+
+    return euler_from_quaternion(q)

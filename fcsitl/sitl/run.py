@@ -318,8 +318,11 @@ def run_sitl(opts: SitlOptions) -> tuple[int, dict]:
     af = load_airframe(opts.airframe)
     scn = load_scenario(opts.scenario)
     out = Path(opts.out) if opts.out else default_out_dir(scn.name)
+    if opts.coeffs:
+        files = resolve_coeffs(opts, af, out)  # user files: refuse bad ones before creating anything
     out.mkdir(parents=True, exist_ok=True)
-    files = resolve_coeffs(opts, af, out)
+    if not opts.coeffs:
+        files = resolve_coeffs(opts, af, out)
     ctl_info = {}
     for axis, f in files.items():
         c = schema.load(f)

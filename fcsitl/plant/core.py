@@ -91,6 +91,7 @@ class FlightCore:
         self.framer = mf.Framer(contract.SIM_SYSID, contract.SIM_COMPID)
         self.refresh = max(1, int(round(SETPOINT_REFRESH_S * rate_hz)))
         self._last_sp = None
+        self._C = (tuple(model.params[0].C), tuple(model.params[1].C))
         self.setpoint_on_hil = False  #: put SET_ATTITUDE_TARGET first in the cycle's HIL frames
         self.rows: list[tuple] = []
         self.u = (contract.SAFE_OUTPUT, contract.SAFE_OUTPUT)
@@ -109,8 +110,9 @@ class FlightCore:
         """
         m = self.model
         d = self.dist[k]
-        m.set_disturbance(d[0], d[1])
-        t_us = self.time_usec(k)
+        m.d[0] = d[0]  # set_disturbance, inlined (hot path)
+        m.d[1] = d[1]
+        t_us = int(round(k * 1e6 / self.rate_hz))
         out = []
         sp = self.sp[k]
         due = None
@@ -119,7 +121,10 @@ class FlightCore:
             due = (sp[0], sp[1])
             if self.setpoint_on_hil:
                 out.append(self.setpoint_frame(self.framer, t_us, due))
-        p, q = m.rates()
+        (c0, c1), (c2, c3) = self._C
+        s0, s1 = m.s
+        p = c0 * s0[0] + c1 * s0[1] + d[0]  # rates(), inlined
+        q = c2 * s1[0] + c3 * s1[1] + d[1]
         gp, gq = p + self.bias[0], q + self.bias[1]
         if self.noise is not None:
             nz = self.noise[k]
@@ -138,7 +143,7 @@ class FlightCore:
         out.append(fr.pack(mf.HIL_STATE_QUATERNION, t_us, w, x, y, z, p, q, 0.0,
                            0, 0, 0, 0, 0, 0, 0, 0, int(round(ax * 1000 / G)), int(round(ay * 1000 / G)),
                            int(round(az * 1000 / G))))
-        self._cycle = (k, t_us, sp, p, q, gp, gq, roll, pitch, m.s[0][2], m.s[1][2], d[0], d[1])
+        self._cycle = (k, t_us, sp, p, q, gp, gq, roll, pitch, s0[2], s1[2], d[0], d[1])
         return due, out
 
     def setpoint_frame(self, framer: mf.Framer, t_us: int, sp) -> bytes:

@@ -16,26 +16,39 @@ from pymavlink.generator.mavcrc import x25crc
 
 STX2 = 0xFD
 STX1 = 0xFE
-HEADER2 = struct.Struct("<BBBBBBBHB")  # stx len incompat compat seq sys comp msgid(lo16) msgid(hi8)
+HEADER2 = struct.Struct("<BBBBBBBHB")
+_CRC = struct.Struct("<H")  # stx len incompat compat seq sys comp msgid(lo16) msgid(hi8)
 SIGNED = 0x01
 SIGNATURE_LEN = 13
 
 
+try:  # pymavlink's own fast CRC backend (a pymavlink dependency); x25crc is the fallback
+    from fastcrc.crc16 import mcrf4xx as _mcrf4xx
+except ImportError:  # pragma: no cover
+    _mcrf4xx = None
+
+
+def crc16(buf: bytes) -> int:
+    """CRC-16/MCRF4XX (the MAVLink X.25 checksum) of ``buf``."""
+    if _mcrf4xx is not None:
+        return _mcrf4xx(buf)
+    return x25crc(buf).crc
+
+
 def _crc(buf: bytes, extra: int) -> int:
-    c = x25crc(buf)
-    c.accumulate(bytes((extra,)))
-    return c.crc
+    return crc16(buf + bytes((extra,)))
 
 
 class MessageLayout:
     """Wire layout of one message type, from pymavlink's generated class."""
 
-    __slots__ = ("cls", "id", "crc_extra", "struct", "size", "fields", "lengths")
+    __slots__ = ("cls", "id", "crc_extra", "extra_byte", "struct", "size", "fields", "lengths")
 
     def __init__(self, cls):
         self.cls = cls
         self.id = cls.id
         self.crc_extra = cls.crc_extra
+        self.extra_byte = bytes((cls.crc_extra,))
         self.struct = struct.Struct(cls.unpacker.format)
         self.size = self.struct.size
         self.fields = cls.ordered_fieldnames  # wire order
@@ -75,9 +88,7 @@ class Framer:
         hdr = HEADER2.pack(STX2, n, 0, 0, self.seq, self.sysid, self.compid, mid & 0xFFFF, mid >> 16)
         self.seq = (self.seq + 1) & 0xFF
         body = hdr + payload
-        c = x25crc(body[1:])
-        c.accumulate(bytes((layout.crc_extra,)))
-        return body + struct.pack("<H", c.crc)
+        return body + _CRC.pack(crc16(body[1:] + layout.extra_byte))
 
     def pack(self, layout: MessageLayout, *values) -> bytes:
         """Pack field values in wire order (arrays flattened) and frame them."""
@@ -144,7 +155,7 @@ def unpack(layout: MessageLayout, payload: bytes) -> tuple:
 
 
 _ACT_ID = HIL_ACTUATOR_CONTROLS.id
-_ACT_EXTRA = HIL_ACTUATOR_CONTROLS.crc_extra
+_ACT_EXTRA = HIL_ACTUATOR_CONTROLS.extra_byte
 
 
 def single_controls(data: bytes):
@@ -154,8 +165,6 @@ def single_controls(data: bytes):
     if data[7] != (_ACT_ID & 0xFF) or data[8] != (_ACT_ID >> 8) or data[9] != (_ACT_ID >> 16):
         return None
     end = 10 + data[1]
-    c = x25crc(data[1:end])
-    c.accumulate(bytes((_ACT_EXTRA,)))
-    if c.crc != (data[end] | (data[end + 1] << 8)):
+    if crc16(data[1:end] + _ACT_EXTRA) != (data[end] | (data[end + 1] << 8)):
         return None
     return data[10:end]

@@ -226,6 +226,13 @@ class PlantModel:
                 dyn.lin(h)
                 dyn.lin(h / self.substeps)
                 dyn.foh(h / self.substeps)
+        # hot path without delay: per axis (Ad, Bd, u_min, u_max, servo bandwidth, slew limit)
+        self._nodelay = m == 0 and not f
+        self._fast = []
+        for p, dyn in zip(self.params, self.dyn):
+            A, b = dyn.lin(dt)
+            bw = p.servo_bandwidth_rad_s
+            self._fast.append((A, b, p.u_min, p.u_max, math.inf if bw is None else bw, p.slew_per_s))
 
     # -- outputs ------------------------------------------------------------------------
     def rates(self) -> tuple[float, float]:
@@ -289,18 +296,33 @@ class PlantModel:
         self.d[0] = d_roll
         self.d[1] = d_pitch
 
+    def _fast_axis(self, i: int, u: float) -> None:
+        """One period of axis ``i`` without delay (same arithmetic as :meth:`_segment`)."""
+        A, b, lo, hi, bw, slew = self._fast[i]
+        s = self.s[i]
+        uc = hi if u > hi else (lo if u < lo else u)
+        if bw == math.inf or bw * abs(uc - s[2]) <= slew:
+            self.s[i] = _mv4(A, b, s, uc)
+        else:
+            self._segment(i, self.dt, u)
+
     def step(self, u_roll: float, u_pitch: float) -> None:
         """Advance one loop period with the commands ``u`` [normalized] held over it."""
-        hist = self._hist
-        hist.append((u_roll, u_pitch))
         a0 = self.s[0][3]
         a1 = self.s[1][3]
-        if len(self._segments) == 1:
+        if self._nodelay:
+            self._fast_axis(0, u_roll)
+            self._fast_axis(1, u_pitch)
+        elif len(self._segments) == 1:
+            hist = self._hist
+            hist.append((u_roll, u_pitch))
             u = hist[1]  # u_{k-m}
             h = self._segments[0]
             self._segment(0, h, u[0])
             self._segment(1, h, u[1])
         else:
+            hist = self._hist
+            hist.append((u_roll, u_pitch))
             old, new = hist[0], hist[1]
             h1, h2 = self._segments
             self._segment(0, h1, old[0])

@@ -192,6 +192,7 @@ class Simulator:
         self._tlog = open(tlog_path, "wb") if tlog_path else None
         self._ts = 0
         self._rxbuf = bytearray(65536)
+        self._lossy = core.loss > 0.0
 
     def close(self) -> None:
         try:
@@ -212,7 +213,7 @@ class Simulator:
     def _send(self, frames: list[bytes]) -> None:
         """Send one cycle's frames (or drop them all, by injected loss)."""
         self.stats.bundles_sent += 1
-        if self.core.drop():
+        if self._lossy and self.core.drop():
             self.stats.lost_out += 1
             return
         try:
@@ -245,7 +246,7 @@ class Simulator:
             got = None
             one = mf.single_controls(data)
             if one is not None:
-                if self.core.drop():
+                if self._lossy and self.core.drop():
                     st.lost_in += 1
                 else:
                     self._log_frames((data,))

@@ -31,7 +31,7 @@ import slycot
 from ..analysis.mu import RP_BLOCKS, Block, _complexified, frequency_response, mu_upper, parse_blocks
 from ..errors import DesignError, FcsitlError
 
-__all__ = ["hinf_kstep", "fit_dscale", "scaled_plant", "dk_iteration", "format_iterations"]
+__all__ = ["hinf_kstep", "fit_dscale", "scaled_plant", "dk_iteration", "format_row", "format_iterations"]
 
 
 def _try_gamma(P, g, nmeas, ncon):
@@ -262,13 +262,13 @@ def dk_iteration(
     ncon: int = 1,
     blocks=RP_BLOCKS,
     *,
-    max_iter: int = 6,
-    tol: float = 0.005,
+    max_iter: int = 8,
+    tol: float = 0.001,
     mode: str = "complex",
     omega=None,
     max_dorder: int = 4,
-    fit_tol: float = 0.03,
-    gamma_rel: float = 0.01,
+    fit_tol: float = 0.01,
+    gamma_rel: float = 0.002,
     fit_power: float = 4.0,
     candidates: bool = True,
     progress: Callable[[dict], None] | None = None,
@@ -308,7 +308,8 @@ def dk_iteration(
         fit every block at each order 1 … ``max_dorder``, run the K step for each candidate and
         keep the one with the lowest peak µ (costs one K step per candidate).
     progress : callable, optional
-        Called with each iteration's summary dict.
+        Called with a one-line summary (str, :func:`format_row`) after each iteration; the
+        iteration dicts themselves are in ``info['iterations']``.
 
     Returns
     -------
@@ -410,7 +411,7 @@ def dk_iteration(
         }
         iters.append(row)
         if progress is not None:
-            progress(row)
+            progress(format_row(row, mode))
         if best is None or peak < best[0]:
             best = (peak, K, it)
         if prev_peak is not None and abs(prev_peak - peak) <= tol * prev_peak:
@@ -447,6 +448,14 @@ def dk_iteration(
         Ds, orders, state = nxt
     _, K, bi = best
     return K, {"iterations": iters, "best_iteration": bi, "mode": mode, "omega": omega, "stopped": stopped}
+
+
+def format_row(row: dict, mode: str = "complex") -> str:
+    """One iteration as a line: order, D-scale order, γ achieved, peak µ."""
+    return (f"D-K iteration {row['iteration']}: controller order {row['controller_order']}, "
+            f"total D-scale order {row['dscale_order']}, gamma achieved {row['gamma']:.4g}, "
+            f"peak mu {row['peak_mu']:.4g} ({mode}; mixed-µ peak {row['peak_mu_mixed']:.4g} "
+            f"at {row['peak_frequency_rad_s']:.3g} rad/s)")
 
 
 def format_iterations(iters: list[dict], mode: str | None = None) -> str:

@@ -1,0 +1,106 @@
+"""``fcsitl reduce``: balanced-truncation order reduction of a coefficient file's controller."""
+
+from __future__ import annotations
+
+import argparse
+import sys
+from pathlib import Path
+
+import firmware_model.coeffs as schema
+
+from ..errors import FcsitlError
+from ._common import print_json
+
+HELP = """\
+Reduce the continuous controller of a coefficient FILE to --order N states by balanced truncation
+of its stable part (unstable or marginal poles, e.g. integral action, are kept exactly), then
+recompute NP / RS / RP µ and the nominal rate-step metrics of the full and the reduced loop.
+
+The reduction is refused (exit 1, no file written) when the reduced loop is unstable or N is
+below the number of unstable/marginal poles. With -o OUT the reduced controller is discretized
+at the file's sample rate and written as a new coefficient file (same axis, airframe, method;
+the design section records the reduction and the µ figures).
+
+examples:
+  fcsitl reduce mu_pitch.json --order 8                # report only
+  fcsitl reduce mu_pitch.json --order 8 -o mu8_pitch.json
+  fcsitl reduce mu_roll.json --order 6 --json
+"""
+
+
+def register(sub) -> None:
+    p = sub.add_parser(
+        "reduce",
+        help="reduce a controller's order (balanced truncation) and re-check RS/RP µ and steps",
+        description=HELP,
+        formatter_class=argparse.RawDescriptionHelpFormatter,
+    )
+    p.add_argument("file", metavar="FILE", help="coefficient file (fcsitl design output)")
+    p.add_argument("--order", type=int, required=True, metavar="N", help="number of states of the reduced controller")
+    p.add_argument("-o", "--output", metavar="OUT", help="write the reduced controller as a coefficient file")
+    p.add_argument("--airframe", metavar="A", default=None, help="airframe (default: the one the file names)")
+    p.add_argument("--json", action="store_true", help="print one JSON object on stdout")
+    p.set_defaults(func=run)
+
+
+def reduce_file(path, order: int, airframe: str | None = None):
+    """Core of the command: ``(coefficients, airframe, axis, K, K_r, report)``."""
+    from ..design.reduce import reduce_controller, reduction_report
+    from .analyze import airframe_of, controller_of
+
+    c = schema.load(path)
+    if len(c.input_names) != 1:
+        raise FcsitlError(
+            f"{c.source}: reduce works on single-input rate controllers; this one has inputs {c.input_names}"
+        )
+    af = airframe_of(c, airframe)
+    axis = af.axis(c.axis)
+    K = controller_of(c)
+    Kr = reduce_controller(K, order, axis=axis)
+    rep = reduction_report(axis, K, Kr)
+    return c, af, axis, K, Kr, rep
+
+
+def run(args) -> int:
+    c, af, axis, K, Kr, rep = reduce_file(args.file, args.order, args.airframe)
+    written = None
+    if args.output:
+        from ..airframe import airframe_text
+        from ..design.coefffile import build_document
+        from ..design.discretize import discretize
+
+        disc = discretize(Kr, c.sample_rate_hz, prewarp_rad_s=(c.doc.get("discrete") or {}).get("prewarp_rad_s"))
+        design = dict(c.doc.get("design") or {})
+        design["reduction"] = {
+            "from_file": str(args.file),
+            "from_sha256": c.sha256,
+            "from_order": rep["original"]["order"],
+            "order": rep["reduced"]["order"],
+            "method": "balanced truncation of the stable part (unstable/marginal poles kept)",
+            "np_peak": rep["reduced"]["np_peak"],
+            "rs_mu": rep["reduced"]["rs_mu"],
+            "rp_mu": rep["reduced"]["rp_mu"],
+        }
+        src = af.source.removeprefix("shipped:") if af.source else None
+        try:
+            text = airframe_text(src) if src else None
+        except OSError:
+            text = None
+        doc = build_document(airframe=af, axis=axis, method=c.method, disc=disc, design=design,
+                             design_inputs={"reduced_from": str(args.file), "order": args.order}, airframe_text=text)
+        written = str(schema.dump(doc, Path(args.output)))
+    if args.json:
+        print_json({"file": args.file, "axis": axis.name, "output": written, **rep})
+        return 0
+    o, r = rep["original"], rep["reduced"]
+    out = sys.stdout
+    out.write(f"{args.file}: {axis.name} controller, order {o['order']} -> {r['order']}\n")
+    out.write(f"{'':14s}{'original':>12s}{'reduced':>12s}\n")
+    for key, label in (("np_peak", "NP peak"), ("rs_mu", "RS µ"), ("rp_mu", "RP µ")):
+        out.write(f"{label:14s}{o[key]:12.4f}{r[key]:12.4f}\n")
+    for key, label in (("overshoot_pct", "overshoot %"), ("settling_time_s", "settling s")):
+        out.write(f"{label:14s}{o['step'][key]:12.3f}{r['step'][key]:12.3f}\n")
+    out.write("RP µ < 1: " + ("yes" if rep["rp_below_1"] else "NO") + "\n")
+    if written:
+        out.write(f"wrote {written}\n")
+    return 0

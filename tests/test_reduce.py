@@ -1,0 +1,133 @@
+"""Balanced-truncation order reduction: unstable/marginal parts kept, error bound, refusals, CLI."""
+
+import json
+
+import control as ct
+import numpy as np
+import pytest
+import slycot
+
+from fcsitl.airframe import load_airframe
+from fcsitl.analysis.mu import frequency_response
+from fcsitl.design.reduce import reduce_controller, reduction_report, split_stable
+from fcsitl.errors import FcsitlError
+from fcsitl.models.generalized import generalized_plant
+
+AF = load_airframe()
+W = np.logspace(-3, 4, 300)
+
+
+def hinf_controller(axis_name, gamma=1.0):
+    P = generalized_plant(AF.axis(axis_name))
+    Pp = P[[3, 4, 5], [3, 4]]
+    Ak, Bk, Ck, Dk, _ = slycot.sb10fd(Pp.nstates, 2, 3, 1, 1, gamma, Pp.A, Pp.B, Pp.C, Pp.D)
+    return ct.ss(Ak, Bk, Ck, Dk)
+
+
+def stable_part(seed=0, n=6):
+    rng = np.random.default_rng(seed)
+    poles = -np.geomspace(0.5, 200, n)
+    A = np.diag(poles) + np.triu(rng.normal(size=(n, n)), 1) * 0.1
+    return ct.ss(A, rng.normal(size=(n, 1)), rng.normal(size=(1, n)), [[0.3]])
+
+
+def fr(K, w=W):
+    return frequency_response(ct.ss(K), w)[:, 0, 0]
+
+
+def test_split_stable_sums_back_and_separates_integrator_and_unstable():
+    Ks = stable_part()
+    Ku = ct.ss(ct.tf([2.0], [1.0, 0.0])) + ct.ss(ct.tf([1.0], [1.0, -3.0]))  # integrator + unstable pole
+    K = ct.parallel(Ks, ct.ss(Ku))
+    S, U = split_stable(K)
+    assert S.nstates == 6 and U.nstates == 2
+    np.testing.assert_allclose(np.sort(np.linalg.eigvals(U.A).real), [0.0, 3.0], atol=1e-9)
+    np.testing.assert_allclose(fr(S) + fr(U), fr(K), rtol=1e-8)
+
+
+def test_reduction_keeps_marginal_poles_and_meets_hankel_bound():
+    Ks = stable_part(1)
+    K = ct.parallel(Ks, ct.ss(ct.tf([5.0], [1.0, 0.0])))
+    Kr = reduce_controller(K, 4)
+    assert Kr.nstates == 4
+    ev = np.linalg.eigvals(Kr.A)
+    assert np.min(np.abs(ev)) < 1e-9  # the integrator survived
+    assert np.all(np.delete(ev, np.argmin(np.abs(ev))).real < 0)
+    # balanced truncation bound on the stable part: ‖Ks − Ksr‖∞ ≤ 2 Σ discarded HSV
+    hsv = ct.hsvd(Ks)
+    bound = 2 * np.sum(np.sort(hsv)[::-1][3:])
+    err = np.max(np.abs(fr(K) - fr(Kr)))
+    assert err <= bound * (1 + 1e-6)
+
+
+def test_stable_controller_matches_balred():
+    K = stable_part(2)
+    Kr = reduce_controller(K, 3)
+    Kb = ct.balred(K, 3, method="truncate")
+    np.testing.assert_allclose(fr(Kr), fr(Kb), rtol=1e-6, atol=1e-10)
+
+
+def test_order_at_or_above_n_is_identity():
+    K = stable_part(3)
+    assert reduce_controller(K, 6) is not None
+    np.testing.assert_allclose(fr(reduce_controller(K, 9)), fr(K))
+
+
+def test_refusals():
+    K = ct.parallel(stable_part(4), ct.ss(ct.tf([1.0], [1.0, 0.0])))
+    with pytest.raises(FcsitlError, match="marginal"):
+        reduce_controller(K, 0)
+    with pytest.raises(FcsitlError, match=">= 0"):
+        reduce_controller(K, -1)
+    # the thesis H∞ pitch controller cut to 0 states (a pure gain): loop is unstable for the
+    # generalized plant's weight states? (Wp is stable, so instability must come from the loop)
+    Kh = hinf_controller("pitch")
+    unstable = []
+    for n in range(0, Kh.nstates):
+        try:
+            reduce_controller(Kh, n, axis="pitch")
+        except FcsitlError as e:
+            assert "unstable" in str(e) and "--order" in str(e)
+            unstable.append(n)
+    # at least the full order works
+    reduce_controller(Kh, Kh.nstates, axis="pitch")
+
+
+def test_reduction_report_recomputes_mu_and_steps():
+    Kh = hinf_controller("roll")
+    Kr = reduce_controller(Kh, 3, axis="roll")
+    rep = reduction_report("roll", Kh, Kr)
+    assert rep["original"]["order"] == 4 and rep["reduced"]["order"] == 3
+    for k in ("np_peak", "rs_mu", "rp_mu", "step"):
+        assert k in rep["reduced"]
+    # the report's figures are those of the reduced loop itself
+    from fcsitl.analysis.robust import robust_analysis
+
+    r = robust_analysis("roll", Kr)
+    assert rep["reduced"]["rp_mu"] == pytest.approx(r["rp"]["upper"], rel=1e-9)
+    assert rep["reduced"]["rs_mu"] == pytest.approx(r["rs"]["upper"], rel=1e-9)
+    assert rep["original"]["rp_mu"] == pytest.approx(1.25728, abs=2e-4)  # H∞ roll, see test_mu_analysis
+    assert rep["original"]["step"]["overshoot_pct"] >= 0
+    assert len(rep["hankel_singular_values"]) == 4
+
+
+def test_cli_reduce(tmp_path, capsys):
+    from firmware_model.coeffs import dump, load
+
+    from fcsitl.cli.main import main
+    from fcsitl.design.pipeline import design
+
+    out = design("hinf", "roll", gamma=1.0)
+    src = tmp_path / "hinf_roll.json"
+    dump(out.document if hasattr(out, "document") else out.doc, src)
+    dst = tmp_path / "hinf3_roll.json"
+    rc = main(["reduce", str(src), "--order", "3", "-o", str(dst), "--json"])
+    assert rc == 0
+    rep = json.loads(capsys.readouterr().out)
+    assert rep["reduced"]["order"] == 3 and rep["output"] == str(dst)
+    c = load(dst)
+    assert len(c.doc["continuous"]["A"]) == 3
+    assert c.doc["design"]["reduction"]["from_order"] == 4
+    # refused: order below the unstable part is impossible here, but an unstable reduced loop is
+    rc = main(["reduce", str(src), "--order", "-2"])
+    assert rc == 1

@@ -1,0 +1,97 @@
+#!/usr/bin/env python
+"""Benchmark: µ analysis of one controller vs a plain loop of AB13MD calls; D-K of one axis.
+
+Prints, for the thesis's H∞ controller (SB10FD central controller at γ = 1) of an axis:
+
+* ``baseline``: a plain loop of slycot ``ab13md`` calls on the same grid (RS structure on M11 and
+  RP structure on the padded M, 2 × n_freq calls), frequency response included;
+* ``robust_analysis``: NP + RS (exact, refined) + RP (AB13MD upper, power-iteration lower on the
+  grid, peak refinement to 1e-5 and the worst-case-gain polish at the peak);
+* their ratio (both measured in this process, best of ``--repeat``), and
+* optionally (``--dk``) the wall time of ``dk_iteration`` for the axis (target < 60 s).
+
+Targets: analysis of one controller < 2 s; D-K of one axis < 60 s.
+
+usage: python tools/bench_mu.py [--axis pitch] [--n-freq 400] [--repeat 3] [--dk]
+"""
+
+from __future__ import annotations
+
+import argparse
+import time
+
+import control as ct
+import numpy as np
+import slycot
+
+from fcsitl.airframe import load_airframe
+from fcsitl.analysis.mu import frequency_response
+from fcsitl.analysis.robstab import default_omega
+from fcsitl.analysis.robust import robust_analysis
+from fcsitl.models.generalized import close_loop, generalized_plant
+
+
+def hinf_controller(axis):
+    P = generalized_plant(axis)
+    Pp = P[[3, 4, 5], [3, 4]]
+    Ak, Bk, Ck, Dk, _ = slycot.sb10fd(Pp.nstates, 2, 3, 1, 1, 1.0, Pp.A, Pp.B, Pp.C, Pp.D)
+    return ct.ss(Ak, Bk, Ck, Dk)
+
+
+def baseline(M, omega):
+    Mf = frequency_response(M, omega)
+    rs = np.empty(len(omega))
+    rp = np.empty(len(omega))
+    nb_rs, it_rs = np.array([1, 1, 1]), np.array([1, 1, 1])
+    nb_rp, it_rp = np.array([1, 1, 1, 2]), np.array([1, 1, 1, 2])
+    for k, z in enumerate(Mf):
+        rs[k] = slycot.ab13md(np.ascontiguousarray(z[:3, :3]), nb_rs, it_rs)[0]
+        rp[k] = slycot.ab13md(np.hstack([z, np.zeros((5, 1))]), nb_rp, it_rp)[0]
+    return rs.max(), rp.max()
+
+
+def best_of(fn, repeat):
+    ts, out = [], None
+    for _ in range(repeat):
+        t = time.perf_counter()
+        out = fn()
+        ts.append(time.perf_counter() - t)
+    return min(ts), out
+
+
+def main(argv=None):
+    ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+    ap.add_argument("--axis", default="pitch", choices=("pitch", "roll"))
+    ap.add_argument("--n-freq", type=int, default=400)
+    ap.add_argument("--repeat", type=int, default=3)
+    ap.add_argument("--dk", action="store_true", help="also time dk_iteration for the axis")
+    a = ap.parse_args(argv)
+    axis = load_airframe().axis(a.axis)
+    K = hinf_controller(axis)
+    M = close_loop(generalized_plant(axis), K)
+    omega = default_omega(a.n_freq)
+    robust_analysis(axis, K, n_freq=a.n_freq)  # warm-up (imports, caches)
+    tb, (rs_b, rp_b) = best_of(lambda: baseline(M, omega), a.repeat)
+    ta, res = best_of(lambda: robust_analysis(axis, K, n_freq=a.n_freq), a.repeat)
+    print(f"axis {a.axis}, H∞ controller (γ = 1), {a.n_freq} frequencies 1e-3..1e4 rad/s, best of {a.repeat}")
+    print(f"  baseline  2x{a.n_freq} plain ab13md calls:  {tb:7.3f} s   RS peak {rs_b:.4f}  RP peak {rp_b:.4f} (grid)")
+    print(f"  robust_analysis (NP+RS+RP, refined):  {ta:7.3f} s   RS µ {res['rs']['upper']:.4f} (exact)  "
+          f"RP µ {res['rp']['upper']:.4f} [{res['rp']['lower']:.4f}] at {res['rp']['peak_frequency_rad_s']:.5g} rad/s")
+    print(f"  ratio robust_analysis / baseline = {ta / tb:.3f}   (target: analysis < 2 s: "
+          f"{'met' if ta < 2 else 'NOT met'})")
+    if a.dk:
+        from fcsitl.design.musyn import dk_iteration
+
+        P = generalized_plant(axis)
+        t = time.perf_counter()
+        Kmu, info = dk_iteration(P)
+        tdk = time.perf_counter() - t
+        it = info["iterations"][info["best_iteration"] - 1]
+        print(f"  dk_iteration ({info['mode']}): {tdk:7.2f} s, {len(info['iterations'])} iterations, best #{info['best_iteration']}: "
+              f"order {Kmu.nstates}, peak µ {it['peak_mu']:.4f} (mixed {it['peak_mu_mixed']:.4f})   "
+              f"(target < 60 s: {'met' if tdk < 60 else 'NOT met'}); "
+              f"ratio to the baseline loop: {tdk / tb:.1f}")
+
+
+if __name__ == "__main__":
+    main()

@@ -110,9 +110,7 @@ def _get(tbl: dict, key: str, where: str):
     return tbl[key]
 
 
-def _num(tbl: dict, key: str, where: str, *, positive=False, nonneg=False, default=None) -> float:
-    if default is not None and (not isinstance(tbl, dict) or key not in tbl):
-        return float(default)
+def _num(tbl: dict, key: str, where: str, *, positive=False, nonneg=False) -> float:
     v = _get(tbl, key, where)
     if isinstance(v, bool) or not isinstance(v, (int, float)) or not math.isfinite(v):
         raise AirframeError(f"'{where}.{key}' must be a finite number, got {v!r}")
@@ -183,7 +181,7 @@ def parse_airframe(data: dict, source: str = "<dict>") -> Airframe:
         ls = _get(t, "lsdp", w)
         di = _get(t, "di", w)
         act = _get(t, "actuator", w)
-        ol = t.get("outer_loop", {})
+        ol = _get(t, "outer_loop", w)
         zeta = _num(t, "damping", w)
         if zeta <= 0:
             raise AirframeError(f"'{w}.damping' must be > 0 (a physical, stable rate mode), got {zeta}")
@@ -219,8 +217,8 @@ def parse_airframe(data: dict, source: str = "<dict>") -> Airframe:
             u_max=u_max,
             u_rate_limit=_num(act, "rate_limit_per_s", f"{w}.actuator", positive=True),
             servo_bandwidth=_num(act, "servo_bandwidth_rad_s", f"{w}.actuator", positive=True),
-            attitude_gain=_num(ol, "attitude_gain_1_s", f"{w}.outer_loop", positive=True, default=4.0),
-            rate_cmd_limit=_num(ol, "rate_limit_rad_s", f"{w}.outer_loop", positive=True, default=1.0),
+            attitude_gain=_num(ol, "attitude_gain_1_s", f"{w}.outer_loop", positive=True),
+            rate_cmd_limit=_num(ol, "rate_limit_rad_s", f"{w}.outer_loop", positive=True),
         )
     return Airframe(
         name=name,

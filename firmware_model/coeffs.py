@@ -115,6 +115,8 @@ class Coefficients:
     u_min: float
     u_max: float
     source: str
+    #: the file's outer attitude loop {attitude_gain_1_s, rate_limit_rad_s} or None (DI carries its own)
+    outer_loop: dict | None = None
 
     @property
     def axis(self) -> str:
@@ -253,7 +255,18 @@ def validate(doc: dict, source: str = "<dict>") -> Coefficients:
         raise CoefficientFileError(f"{source}: 'actuator' needs numeric 'min' and 'max'") from None
     if not (math.isfinite(u_min) and math.isfinite(u_max) and u_min < u_max):
         raise CoefficientFileError(f"{source}: actuator limits must be finite with min < max")
-    return Coefficients(doc, A, B, C, D, float(dt), L, u_min, u_max, source)
+    ol = doc.get("outer_loop")
+    if ol is not None:
+        if not isinstance(ol, dict):
+            raise CoefficientFileError(f"{source}: 'outer_loop' must be an object or null")
+        clean = {}
+        for key in ("attitude_gain_1_s", "rate_limit_rad_s"):
+            v = ol.get(key)
+            if isinstance(v, bool) or not isinstance(v, (int, float)) or not math.isfinite(v) or v <= 0:
+                raise CoefficientFileError(f"{source}: 'outer_loop.{key}' must be a positive number, got {v!r}")
+            clean[key] = float(v)
+        ol = clean
+    return Coefficients(doc, A, B, C, D, float(dt), L, u_min, u_max, source, ol)
 
 
 def loads(text: str, source: str = "<string>") -> Coefficients:

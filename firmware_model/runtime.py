@@ -101,12 +101,9 @@ def load_coefficients(path: str, rate_hz: float | None = None):
 
 
 def _outer_default(c, key: str, fallback: float) -> float:
-    ol = c.doc.get("outer_loop") if c is not None else None
-    if isinstance(ol, dict):
-        v = ol.get(key)
-        if isinstance(v, (int, float)) and not isinstance(v, bool) and math.isfinite(v) and v > 0:
-            return float(v)
-    return fallback
+    """The file's (validated) outer-loop value, else the firmware's own parameter default."""
+    ol = c.outer_loop if c is not None else None
+    return ol[key] if ol else fallback
 
 
 class Firmware:

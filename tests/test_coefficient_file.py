@@ -70,6 +70,7 @@ def _bad(doc, mutate):
         (lambda d: d.__setitem__("axis", "yaw"), True, "'axis' must be"),
         (lambda d: d["discrete"].__setitem__("dt", 0.01), True, "does not match"),
         (lambda d: d.__setitem__("inputs", [{"name": "voltage"}]), True, "inputs\\[0\\]"),
+        (lambda d: d["outer_loop"].__setitem__("attitude_gain_1_s", -4.0), True, "outer_loop.attitude_gain_1_s"),
     ],
 )
 def test_loader_refuses_bad_files(doc, mutate, rehash, match):

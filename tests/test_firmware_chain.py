@@ -408,3 +408,13 @@ def test_ring_summary_of_recent_window_wraps():
     assert r.summary(last=5)["p50"] == 9.0  # 7, 8, 9, 10, 11 (wraps)
     assert r.summary(last=100)["p50"] == np.percentile(np.arange(4, 12), 50)
     assert r.summary(last=3)["max"] == 11.0 and r.summary(last=3)["samples"] == 11
+
+
+def test_static_gain_controller_steps():
+    # order 0 (pure gain): u = sat(D e), no state
+    import numpy as np
+    from firmware_model.control.statespace import StateSpaceController
+
+    k = StateSpaceController(np.zeros((0, 0)), np.zeros((0, 2)), np.zeros((1, 0)), [[2.0, -1.0]], None, -1.0, 1.0)
+    assert abs(k.step(np.array([0.2, 0.1])) - 0.3) < 1e-15
+    assert k.step(np.array([3.0, 0.0])) == 1.0

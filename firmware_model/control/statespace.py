@@ -27,10 +27,10 @@ class StateSpaceController:
     def __init__(self, A, B, C, D, L=None, u_min=-np.inf, u_max=np.inf):
         self.A = np.ascontiguousarray(A, dtype=float)
         n = self.A.shape[0]
-        self.B = np.ascontiguousarray(B, dtype=float).reshape(n, -1)
-        self._m = self.B.shape[1]
+        self.D = np.ascontiguousarray(D, dtype=float).ravel()
+        self._m = self.D.size  # inputs; D is 1 x m even for a static gain (n = 0)
+        self.B = np.ascontiguousarray(B, dtype=float).reshape(n, self._m)
         self.C = np.ascontiguousarray(C, dtype=float).reshape(n)
-        self.D = np.ascontiguousarray(D, dtype=float).reshape(self._m)
         self.L = np.zeros(n) if L is None else np.ascontiguousarray(L, dtype=float).reshape(n)
         self.u_min = float(u_min)
         self.u_max = float(u_max)

@@ -222,8 +222,8 @@ class Simulator:
             else:
                 for f in frames:
                     self.sock.send(f)
-        except ConnectionRefusedError:
-            pass  # nobody listening (yet / any more): like a lost packet; the timeout handles it
+        except OSError:  # nobody listening (yet / any more), no buffer space: like a lost packet
+            return  # (not logged: it never went on the link); the time-out and re-send handle it
         self._log_frames(frames)
 
     def _recv_answer(self, t_us: int, timeout: float):

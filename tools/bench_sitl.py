@@ -12,8 +12,10 @@ Measures, alternating rounds so machine load hits all of them alike, and reports
 3. ``plant_only``: the plant simulator against a minimal lockstep peer (answers each
    HIL_SENSOR with a pre-framed HIL_ACTUATOR_CONTROLS, no controller) - the plant side's limit.
 
-Prints a table and the ratios; ``--json`` prints them as JSON. Targets: speed factor >= 20x
-real time, and sitl cycle rate >= 0.5 x the ping-pong rate.
+Prints a table and the ratios, for the median and for the best round of each measurement (on a
+shared machine the best round is the least disturbed one; both are reported, the targets are
+judged on the median); ``--json`` prints them as JSON. Targets: speed factor >= 20x real time,
+and sitl cycle rate >= 0.5 x the ping-pong rate.
 
 Usage: python tools/bench_sitl.py [--rounds 3] [--duration 30] [--json]
 """
@@ -177,12 +179,16 @@ def main(argv=None) -> int:
             res[f"plant_only_{v}"].append(plant_only(scn, extra))
         print(f"bench: round {i + 1}/{a.rounds} done", file=sys.stderr, flush=True)
     med = {k: statistics.median(v) for k, v in res.items()}
+    top = {k: max(v) for k, v in res.items()}
     pp = med["pingpong"]
+    pp_top = top["pingpong"]
     report = {
         "loop_rate_hz": rate,
         "rounds": a.rounds,
         "sim_s_per_flight": a.duration,
         "pingpong_cycles_per_s": pp,
+        "pingpong_cycles_per_s_best": pp_top,
+        "pingpong_samples": res["pingpong"],
         "cpu_count": os.cpu_count(),
         "load_avg_1min": os.getloadavg()[0],
     }
@@ -190,6 +196,7 @@ def main(argv=None) -> int:
         if k == "pingpong":
             continue
         report[k] = {"speed_factor": med[k], "cycles_per_s": med[k] * rate, "ratio_to_pingpong": med[k] * rate / pp,
+                     "best_speed_factor": top[k], "best_ratio_to_best_pingpong": top[k] * rate / pp_top,
                      "samples": res[k]}
     best = max(variants, key=lambda v: med[f"sitl_{v}"])
     report["best_sitl_variant"] = best
@@ -200,13 +207,14 @@ def main(argv=None) -> int:
     if a.json:
         print(json.dumps(report, indent=1))
         return 0
-    print(f"bare UDP ping-pong (2 Python processes): {pp:10.0f} cycles/s")
+    print(f"bare UDP ping-pong (2 Python processes): median {pp:8.0f} cycles/s, best {pp_top:8.0f}")
     for k in res:
         if k == "pingpong":
             continue
         r = report[k]
-        print(f"{k:24s} speed {r['speed_factor']:6.1f}x real time at {rate:g} Hz = {r['cycles_per_s']:8.0f} cycles/s"
-              f"  ratio to ping-pong {r['ratio_to_pingpong']:.3f}")
+        print(f"{k:24s} median {r['speed_factor']:6.1f}x real time at {rate:g} Hz = {r['cycles_per_s']:7.0f} cycles/s,"
+              f" ratio {r['ratio_to_pingpong']:.3f} | best {r['best_speed_factor']:6.1f}x,"
+              f" ratio {r['best_ratio_to_best_pingpong']:.3f}")
     print(f"targets (best variant '{best}'): speed factor >= 20x: {report['targets']['speed_factor>=20']}, "
           f">= 0.5 of ping-pong: {report['targets']['ratio>=0.5']}  (load avg {report['load_avg_1min']:.2f}, "
           f"{os.cpu_count()} cpus)")

@@ -140,6 +140,46 @@ def _params_to_ss(p, n) -> ct.StateSpace:
     return ct.ss(sys.A, sys.B, sys.C, sys.D)
 
 
+def _sb10yd_start(omega, d, n, k0):
+    """Section parameters from SLICOT SB10YD's stable minimum-phase fit (a start for the LS fit)."""
+    try:
+        out = slycot.sb10yd(0, 1, len(omega), d, np.zeros_like(d), omega, n, 0.0)
+        nn, A, B, C, D = out
+        if nn != n:
+            return None
+        sys = ct.ss(A[:n, :n], B[:n], C[:, :n], D)
+        z = -ct.ss2tf(sys).zeros()
+        pl = -np.linalg.eigvals(sys.A)
+        if len(z) != n or np.any(z.real <= 0) or np.any(pl.real <= 0):
+            return None
+    except Exception:
+        return None
+
+    def sections(r):
+        r = sorted(r, key=lambda x: (abs(x.imag) > 1e-9, abs(x)))
+        real = [x.real for x in r if abs(x.imag) <= 1e-9]
+        cplx = [x for x in r if x.imag > 1e-9]
+        first = None
+        if n % 2:
+            first = real.pop(0)
+        secs = [(abs(c), c.real / abs(c)) for c in cplx]
+        while len(real) >= 2:
+            a, b = real.pop(0), real.pop(0)
+            secs.append((np.sqrt(a * b), (a + b) / (2 * np.sqrt(a * b))))
+        return first, secs
+
+    fz, sz = sections(list(z))
+    fp, sp = sections(list(pl))
+    if len(sz) != n // 2 or len(sp) != n // 2:
+        return None
+    p = [k0]
+    if n % 2:
+        p += [np.log(fz), np.log(fp)]
+    for (wz, zz), (wp, zp) in zip(sz, sp):
+        p += [np.log(wz), np.log(max(zz, 0.05)), np.log(wp), np.log(max(zp, 0.05))]
+    return np.array(p)
+
+
 def fit_dscale(omega, d, order: int, weight=None) -> ct.StateSpace:
     """Fit ``|D(jω)| ≈ d(ω)`` by a stable, minimum-phase, biproper SISO system of ``order``.
 
@@ -202,6 +242,18 @@ def fit_dscale(omega, d, order: int, weight=None) -> ct.StateSpace:
             c = centers[min(j + (n % 2), len(centers) - 1)]
             p += [c + shift, np.log(0.7), c - shift, np.log(0.7)]
         starts.append(np.clip(np.array(p), lb + 1e-9, ub - 1e-9))
+    rng = np.random.default_rng(order)
+    for _ in range(4):
+        p = [k0]
+        if n % 2:
+            p += list(rng.uniform(lw[0], lw[-1], 2))
+        for _j in range(n // 2):
+            p += [rng.uniform(lw[0], lw[-1]), np.log(rng.uniform(0.2, 2.0)),
+                  rng.uniform(lw[0], lw[-1]), np.log(rng.uniform(0.2, 2.0))]
+        starts.append(np.clip(np.array(p), lb + 1e-9, ub - 1e-9))
+    p_sb = _sb10yd_start(omega, d, n, k0)
+    if p_sb is not None:
+        starts.append(np.clip(p_sb, lb + 1e-9, ub - 1e-9))
     best = None
     for p0 in starts:
         try:

@@ -1,0 +1,101 @@
+"""µ-synthesis by D-K iteration: K step, D fits, scaled plant, and the roll axis end to end."""
+
+import control as ct
+import numpy as np
+import pytest
+
+from fcsitl.airframe import load_airframe
+from fcsitl.analysis.mu import RP_BLOCKS, frequency_response
+from fcsitl.analysis.robust import robust_analysis
+from fcsitl.design.musyn import dk_iteration, fit_dscale, format_iterations, hinf_kstep, scaled_plant
+from fcsitl.errors import FcsitlError
+from fcsitl.models.generalized import generalized_plant
+
+AF = load_airframe()
+W = np.logspace(-3, 3, 120)
+
+
+def test_fit_dscale_recovers_stable_minimum_phase_magnitude():
+    true = ct.tf([1.0, 3.0, 20.0], [1.0, 8.0, 10.0]) * ct.tf([1.0, 50.0], [1.0, 5.0])
+    d = np.abs(frequency_response(ct.ss(true), W)[:, 0, 0])
+    D = fit_dscale(W, d, 3)
+    f = np.abs(frequency_response(D, W)[:, 0, 0])
+    assert np.max(np.abs(np.log(f / d))) < 1e-3
+    assert np.all(np.linalg.eigvals(D.A).real < 0)  # stable
+    assert np.all(np.real(ct.ss2tf(D).zeros()) < 0)  # minimum phase
+    D0 = fit_dscale(W, np.full(W.size, 2.5), 0)
+    assert D0.nstates == 0 and float(np.asarray(D0.D)[0, 0]) == pytest.approx(2.5)
+    with pytest.raises(Exception):
+        fit_dscale(W, -d, 2)
+
+
+def test_scaled_plant_is_D_P_Dinv():
+    P = generalized_plant(AF.axis("pitch"))
+    Ds = [ct.ss(ct.tf([1.0, 2.0], [1.0, 20.0])), ct.ss([], [], [], [[3.0]]), ct.ss(ct.tf([2.0, 1.0], [1.0, 4.0])),
+          ct.ss([], [], [], [[1.0]])]
+    Ps = scaled_plant(P, Ds, RP_BLOCKS)
+    w = np.array([0.1, 3.0, 40.0])
+    Pf = frequency_response(P, w)
+    Psf = frequency_response(Ps, w)
+    for k, wk in enumerate(w):
+        dv = np.array([complex(ct.evalfr(D, 1j * wk)) if D.nstates else complex(np.asarray(D.D)[0, 0]) for D in Ds])
+        left = np.r_[dv[:3], 1.0, 1.0, 1.0]
+        right = np.r_[1 / dv[:3], 1.0, 1.0]
+        np.testing.assert_allclose(Psf[k], left[:, None] * Pf[k] * right[None, :], rtol=1e-9, atol=1e-12)
+
+
+def test_hinf_kstep_pitch_first_iteration_matches_thesis():
+    # thesis Table 7 iteration 1 (D = I): γ achieved 61.819; tolerance 1 %
+    P = generalized_plant(AF.axis("pitch"))
+    K, g = hinf_kstep(P)
+    assert g == pytest.approx(61.819, rel=0.01)
+    cl = P.lft(K)
+    assert np.max(np.linalg.eigvals(cl.A).real) < 0
+    assert float(ct.linfnorm(cl)[0]) == pytest.approx(g, rel=1e-6)
+
+
+def test_bad_arguments():
+    P = generalized_plant(AF.axis("roll"))
+    with pytest.raises(FcsitlError, match="mode"):
+        dk_iteration(P, mode="real")
+    with pytest.raises(FcsitlError, match="max_iter"):
+        dk_iteration(P, max_iter=0)
+
+
+@pytest.fixture(scope="module")
+def roll_dk():
+    lines = []
+    P = generalized_plant(AF.axis("roll"))
+    K, info = dk_iteration(P, progress=lines.append)
+    return K, info, lines
+
+
+def test_roll_dk_reaches_robust_performance(roll_dk):
+    # thesis Table 8: peak µ 0.966 after 4 iterations (complex µ, gridded); our target: RP µ < 1
+    # with the refined mixed µ of robust_analysis (real δm, δc, δk)
+    K, info, _ = roll_dk
+    r = robust_analysis("roll", K)
+    assert r["rp"]["upper"] < 1.0
+    assert r["rp"]["lower"] <= r["rp"]["upper"]
+    assert r["np_peak"]["peak"] < 1.0
+    # thesis RS of the µ controller 0.2503; ours (exact) is pinned loosely: the D-K path is not
+    # the thesis's (different K steps and fits), documented in docs/mu.md
+    assert 0.2 < r["rs"]["upper"] < 0.45
+
+
+def test_roll_dk_info_and_progress(roll_dk):
+    K, info, lines = roll_dk
+    it = info["iterations"]
+    assert info["mode"] == "complex"
+    assert len(lines) == len(it) and all("peak mu" in s and "complex" in s for s in lines)
+    for row in it:
+        assert set(row) >= {"iteration", "controller_order", "dscale_order", "gamma", "peak_mu"}
+        # K step γ bounds the complex µ of the loop (the D-scaled norm is an upper bound)
+        assert row["peak_mu"] <= row["gamma"] * (1 + 1e-3)
+        assert row["peak_mu_mixed"] <= row["peak_mu"] * (1 + 1e-6)
+    best = it[info["best_iteration"] - 1]
+    assert best["peak_mu"] == min(r["peak_mu"] for r in it)
+    assert K.nstates == best["controller_order"]
+    assert it[0]["dscale_order"] == 0 and it[0]["controller_order"] == 4
+    table = format_iterations(it, info["mode"])
+    assert "Peak mu-Value" in table and "treated as complex" in table

@@ -79,18 +79,17 @@ def test_refusals():
         reduce_controller(K, 0)
     with pytest.raises(FcsitlError, match=">= 0"):
         reduce_controller(K, -1)
-    # the thesis H∞ pitch controller cut to 0 states (a pure gain): loop is unstable for the
-    # generalized plant's weight states? (Wp is stable, so instability must come from the loop)
+    # the thesis H∞ pitch controller (order 4): truncated to 1, 2 or 3 states the loop is unstable
+    # (closed-loop poles near 2.2 + 12.5j / 0.85 + 11.4j), a static gain (order 0) still stabilizes
     Kh = hinf_controller("pitch")
-    unstable = []
-    for n in range(0, Kh.nstates):
+    refused = []
+    for n in range(0, Kh.nstates + 1):
         try:
             reduce_controller(Kh, n, axis="pitch")
         except FcsitlError as e:
             assert "unstable" in str(e) and "--order" in str(e)
-            unstable.append(n)
-    # at least the full order works
-    reduce_controller(Kh, Kh.nstates, axis="pitch")
+            refused.append(n)
+    assert refused == [1, 2, 3]
 
 
 def test_reduction_report_recomputes_mu_and_steps():

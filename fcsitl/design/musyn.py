@@ -28,7 +28,7 @@ import control as ct
 import numpy as np
 import slycot
 
-from ..analysis.mu import RP_BLOCKS, Block, _complexified, frequency_response, mu_upper, parse_blocks
+from ..analysis.mu import RP_BLOCKS, _complexified, frequency_response, mu_upper, parse_blocks
 from ..errors import DesignError, FcsitlError
 
 __all__ = ["hinf_kstep", "fit_dscale", "scaled_plant", "dk_iteration", "format_row", "format_iterations"]

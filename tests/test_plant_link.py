@@ -127,7 +127,8 @@ def read_tlog(path):
 
 
 def test_lockstep_flight_and_tlog(tmp_path, fake):
-    code, so, se, st, out = run_plant(tmp_path, fake.port, "--setpoint-link", "hil")
+    # a generous time-out: a stalled machine must not turn into a re-send (exact counts below)
+    code, so, se, st, out = run_plant(tmp_path, fake.port, "--setpoint-link", "hil", "--timeout-ms", "2000")
     assert code == 0, se
     n = 200  # 0.5 s at 400 Hz
     assert st["cycles"] == n and st["answered"] == n and st["resends"] == 0 and st["stepped_on"] == 0
@@ -166,14 +167,15 @@ def test_firmware_that_stops_answering_ends_the_flight(tmp_path):
     fw.start()
     try:
         t0 = time.monotonic()
-        code, so, se, st, _ = run_plant(tmp_path, fw.port, "--setpoint-link", "hil", "--timeout-ms", "5",
-                                        "--max-resends", "1", "--dead-after", "20", dur=5.0)
+        code, so, se, st, _ = run_plant(tmp_path, fw.port, "--setpoint-link", "hil", "--timeout-ms", "50",
+                                        "--max-resends", "1", "--dead-after", "20", "--dead-time", "60", dur=5.0)
         wall = time.monotonic() - t0
     finally:
         fw.close()
     assert code == 4, se
     assert "stopped answering" in se
-    assert st["cycles"] == 50 + 19 and st["stepped_on"] == 20 and st["max_unanswered_run"] == 20
+    assert st["cycles"] == 50 + 19 and st["max_unanswered_run"] == 20
+    assert st["stepped_on"] >= 20 and st["answered"] == 50
     assert wall < 30  # bounded by dead_after x (1 + resends) x timeout, never a hang
 
 

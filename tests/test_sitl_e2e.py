@@ -120,7 +120,8 @@ def test_default_controllers_end_to_end(tmp_path):
     qgc.bind(("127.0.0.1", 0))
     qgc.setblocking(False)
     try:
-        code, s, err = sitl("--scenario", scenario(tmp_path), "--out", out,
+        # generous answer time-out: the exact packet counts below must not depend on machine stalls
+        code, s, err = sitl("--scenario", scenario(tmp_path), "--out", out, "--timeout-ms", 2000,
                             "--gcs", f"udp:127.0.0.1:{qgc.getsockname()[1]}")
         seen = set()
         parser = mavutil.mavlink.MAVLink(None)

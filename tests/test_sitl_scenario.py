@@ -32,6 +32,13 @@ def test_default_is_the_thesis_tests_on_both_axes():
     assert s.mode == "rate"
 
 
+@pytest.mark.parametrize("name", ["default", "perturbed", "attitude", "gusts"])
+def test_shipped_scenarios_load(name):
+    s = load_scenario(name)
+    assert s.source == f"shipped:{name}" and s.events and s.duration_s > 0
+    assert setpoint_table(s, 400).shape == (int(s.duration_s * 400), 2)
+
+
 def test_tables():
     s = loads_scenario(BASE + """
 [[events]]

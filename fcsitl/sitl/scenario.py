@@ -57,7 +57,12 @@ DISTURBANCE_KINDS = ("disturbance_step", "gust", "turbulence")
 KINDS = SETPOINT_KINDS + DISTURBANCE_KINDS
 SERVO_MODELS = ("first_order", "ideal")
 MODES = ("rate", "attitude")
-SHIPPED = {"default": "scenario_default.toml"}
+SHIPPED = {
+    "default": "scenario_default.toml",
+    "perturbed": "scenario_perturbed.toml",
+    "attitude": "scenario_attitude.toml",
+    "gusts": "scenario_gusts.toml",
+}
 
 _UNITS = {"rad/s": 1.0, "deg/s": math.pi / 180.0, "rad": 1.0, "deg": math.pi / 180.0}
 

@@ -99,3 +99,21 @@ def test_roll_dk_info_and_progress(roll_dk):
     assert it[0]["dscale_order"] == 0 and it[0]["controller_order"] == 4
     table = format_iterations(it, info["mode"])
     assert "Peak mu-Value" in table and "treated as complex" in table
+
+
+def test_initial_controller_is_analyzed_first():
+    import slycot
+
+    P = generalized_plant(AF.axis("pitch"))
+    Pp = P[[3, 4, 5], [3, 4]]
+    Ak, Bk, Ck, Dk, _ = slycot.sb10fd(Pp.nstates, 2, 3, 1, 1, 1.0, Pp.A, Pp.B, Pp.C, Pp.D)
+    K0 = ct.ss(Ak, Bk, Ck, Dk)
+    K, info = dk_iteration(P, initial_controller=K0, max_iter=1)
+    it1 = info["iterations"][0]
+    assert it1["controller_order"] == 4
+    assert it1["gamma"] == pytest.approx(float(ct.linfnorm(P.lft(K0))[0]), rel=1e-9)
+    # the H∞ mixed-sensitivity controller's complex RP µ (all δ complex) is above its mixed µ 1.5617
+    assert it1["peak_mu"] >= it1["peak_mu_mixed"] >= 1.5
+    np.testing.assert_allclose(frequency_response(K, W), frequency_response(K0, W))
+    with pytest.raises(Exception, match="stabilize"):
+        dk_iteration(P, initial_controller=-K0, max_iter=1)

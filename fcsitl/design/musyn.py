@@ -323,6 +323,7 @@ def dk_iteration(
     gamma_rel: float = 0.002,
     fit_power: float = 4.0,
     candidates: bool = True,
+    initial_controller: ct.StateSpace | None = None,
     progress: Callable[[dict], None] | None = None,
 ):
     """µ-synthesis by D-K iteration.
@@ -359,6 +360,9 @@ def dk_iteration(
         Automatic order choice by trial: besides the lowest per-block orders meeting ``fit_tol``,
         fit every block at each order 1 … ``max_dorder``, run the K step for each candidate and
         keep the one with the lowest peak µ (costs one K step per candidate).
+    initial_controller : control.StateSpace, optional
+        Start from this controller instead of the H∞ controller for D = I (iteration 1 then
+        analyzes it; its "gamma" is the unscaled closed-loop norm).
     progress : callable, optional
         Called with a one-line summary (str, :func:`format_row`) after each iteration; the
         iteration dicts themselves are in ``info['iterations']``.
@@ -394,9 +398,15 @@ def dk_iteration(
     best = None
     stopped = "max_iter"
     prev_peak = None
-    def k_and_analysis(Ds):
+    def k_and_analysis(Ds, K=None):
         Ps = scaled_plant(P, Ds, blocks, nmeas, ncon)
-        K, gam = hinf_kstep(Ps, nmeas, ncon, gamma_rel)
+        if K is None:
+            K, gam = hinf_kstep(Ps, nmeas, ncon, gamma_rel)
+        else:
+            cl0 = Ps.lft(K, nu=ncon, ny=nmeas)
+            if cl0.nstates and np.max(np.linalg.eigvals(cl0.A).real) >= 0:
+                raise DesignError("the initial controller does not stabilize P")
+            gam = float(ct.linfnorm(cl0)[0])
         M = P.lft(K, nu=ncon, ny=nmeas)
         if M.nstates and np.max(np.linalg.eigvals(M.A).real) >= 0:
             return None
@@ -442,7 +452,7 @@ def dk_iteration(
             orders_new.append(n)
         return Ds_new + [one], orders_new + [0], ratio_all
 
-    state = k_and_analysis(Ds)
+    state = k_and_analysis(Ds, None if initial_controller is None else ct.ss(initial_controller))
     if state is None:
         raise DesignError("D-K iteration 1: the H∞ controller does not stabilize P")
     n_candidates = 0

@@ -104,6 +104,8 @@ def test_curves_lower_le_upper(analysis):
     assert np.all(c["rp_lower"] <= c["rp_upper"] * (1 + 1e-9))
     assert np.all(c["rs_lower"] <= c["rs_upper"] * (1 + 1e-9))
     assert np.all(c["np"] <= c["rp_upper"] * (1 + 1e-9))  # RP µ ≥ NP (Δp block alone)
+    # the RP lower curve (real vertices + power iteration) is tight on these loops: ≥ 99 % of upper
+    assert np.all(c["rp_lower"] >= 0.99 * c["rp_upper"])
     # the refined peaks are at least the grid maxima
     assert r["rp"]["upper"] >= c["rp_upper"].max()
     assert r["rs"]["upper"] >= c["rs_upper"].max()

@@ -14,6 +14,7 @@ from fcsitl.analysis.mu import (
     mu_real_rank_one,
     mu_upper,
     parse_blocks,
+    vertex_lower_batch,
 )
 from fcsitl.errors import FcsitlError
 
@@ -178,3 +179,17 @@ def test_matlab_block_rows_and_errors():
         mu_upper(np.zeros((4, 4)), RP_BLOCKS)
     with pytest.raises(FcsitlError):
         Block("real", 2, 2)
+
+
+def test_vertex_lower_bound_batch_is_valid():
+    Mf = np.stack([cmat(5, 4) for _ in range(8)])
+    lo, D = vertex_lower_batch(Mf, RP_BLOCKS)
+    for k in range(len(Mf)):
+        up = mu_upper(Mf[k], RP_BLOCKS).value
+        assert 0 < lo[k] <= up * (1 + 1e-9)
+        assert det_check(Mf[k], D[k]) < 1e-9
+        assert_structured(D[k], RP_BLOCKS)
+        assert block_norms(D[k], RP_BLOCKS).max() == pytest.approx(1 / lo[k], rel=1e-9)
+    # not applicable (no real block): zeros, never a false bound
+    lo2, _ = vertex_lower_batch(Mf[:, :, :], [Block("complex")] * 3 + [Block("full", 1, 2)])
+    assert np.all(lo2 == 0)

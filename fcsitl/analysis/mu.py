@@ -53,6 +53,7 @@ __all__ = [
     "frequency_response",
     "mu_sweep",
     "refine_peak",
+    "vertex_lower_batch",
 ]
 
 
@@ -493,6 +494,102 @@ def _lower_batch(Mf, blocks, n_starts=1, seed=0, tol=1e-8):
     return best, bestD
 
 
+def vertex_lower_batch(Mf, blocks, n_scan: int = 40, n_bisect: int = 40, tol: float = 1e-8):
+    """Lower bound from the sign vertices of the real parameters, vectorized over frequency.
+
+    For structures of real scalars (at most 4) plus one complex block: for each vertex
+    ``q ∈ {±1}^nr`` and each frequency, the smallest α with ``α σ̄(F_u(M, α diag q)) ≥ 1`` (scan
+    over ``[1/σ̄(M), 1/σ̄(M22)]`` then bisection); the complex block comes from the SVD of
+    ``F_u``. Every Δ is verified (``det(I − M Δ) ≈ 0``); frequencies where none verifies get 0.
+
+    Returns
+    -------
+    lower : (nf,) array
+    Delta : (nf, Σrows, Σcols) complex array
+    """
+    blocks = parse_blocks(blocks)
+    Mf = np.asarray(Mf, dtype=complex)
+    nf = Mf.shape[0]
+    real_i = [i for i, b in enumerate(blocks) if b.kind == "real"]
+    cplx_i = [i for i, b in enumerate(blocks) if b.kind != "real"]
+    nrow = sum(b.rows for b in blocks)
+    ncol = sum(b.cols for b in blocks)
+    best = np.zeros(nf)
+    bestD = np.zeros((nf, nrow, ncol), dtype=complex)
+    if len(cplx_i) != 1 or not real_i or len(real_i) > 4:
+        return best, bestD
+    rows = np.cumsum([0] + [b.cols for b in blocks])
+    cols = np.cumsum([0] + [b.rows for b in blocks])
+    rr = np.array([rows[i] for i in real_i])
+    rc = np.array([cols[i] for i in real_i])
+    ci = cplx_i[0]
+    cr = np.arange(rows[ci], rows[ci + 1])
+    cc = np.arange(cols[ci], cols[ci + 1])
+    M11 = Mf[:, rr][:, :, rc]
+    M12 = Mf[:, rr][:, :, cc]
+    M21 = Mf[:, cr][:, :, rc]
+    M22 = Mf[:, cr][:, :, cc]
+    nr = len(real_i)
+    a_lo = 1.0 / np.maximum(np.linalg.norm(Mf, ord=2, axis=(1, 2)), 1e-300)
+    s22 = np.linalg.norm(M22, ord=2, axis=(1, 2))
+    a_hi = np.where(s22 > 0, 1.0 / np.maximum(s22, 1e-300), a_lo * 1e3)
+    for k in range(2 ** nr):
+        q = np.array([1.0 if (k >> j) & 1 else -1.0 for j in range(nr)])
+        X = M11 * q[None, None, :]  # M11 diag(q)
+        lam, V = np.linalg.eig(X)
+        try:
+            Vi = np.linalg.inv(V)
+        except np.linalg.LinAlgError:
+            continue
+        L = np.einsum("fij,j,fjk->fik", M21, q, V)  # M21 diag(q) V
+        R = Vi @ M12
+        realpos = (np.abs(lam.imag) <= 1e-12 * (1 + np.abs(lam))) & (lam.real > 0)
+        a_sing = np.where(realpos, 1.0 / np.where(realpos, lam.real, 1.0), np.inf).min(axis=1)
+
+        def gain(alpha):  # alpha (..., nf)
+            den = 1.0 - alpha[..., None] * lam  # (..., nf, nr)
+            F = M22 + alpha[..., None, None] * np.einsum("fij,...fj,fjk->...fik", L, 1.0 / den, R)
+            g = alpha * np.linalg.norm(F, ord=2, axis=(-2, -1))
+            return np.where(alpha >= a_sing, np.inf, g)
+
+        t = np.linspace(0.0, 1.0, n_scan)[:, None]
+        grid = a_lo[None, :] * (a_hi / a_lo)[None, :] ** t  # (n_scan, nf)
+        g = gain(grid)
+        hit = g >= 1.0
+        anyhit = hit.any(axis=0)
+        j = np.argmax(hit, axis=0)
+        hi = grid[j, np.arange(nf)]
+        lo = np.where(j > 0, grid[np.maximum(j - 1, 0), np.arange(nf)], hi)
+        for _ in range(n_bisect):
+            mid = 0.5 * (lo + hi)
+            gm = gain(mid[None, :])[0]
+            up = gm >= 1.0
+            hi = np.where(up, mid, hi)
+            lo = np.where(up, lo, mid)
+        alpha = hi
+        cand = np.where(anyhit & np.isfinite(gain(alpha[None, :])[0]), 1.0 / alpha, 0.0)
+        for f in np.flatnonzero(cand > best * (1 + 1e-12)):
+            a = alpha[f]
+            Dr = a * np.diag(q)
+            try:
+                F = M22[f] + M21[f] @ Dr @ np.linalg.solve(np.eye(nr) - M11[f] @ Dr, M12[f])
+            except np.linalg.LinAlgError:
+                continue
+            U, sv, Vh = np.linalg.svd(F)
+            Dc = (Vh.conj().T[:, :1] @ U[:, :1].conj().T) / sv[0]
+            parts, kk = [], 0
+            for b in blocks:
+                if b.kind == "real":
+                    parts.append(np.array([[a * q[kk]]]))
+                    kk += 1
+                else:
+                    parts.append(Dc.reshape(b.rows, b.cols))
+            D = _assemble(blocks, parts)
+            if _valid(Mf[f], D, tol):
+                best[f], bestD[f] = _structured_norm_inv(D, blocks), D
+    return best, bestD
+
+
 def mu_lower(M, blocks=RP_BLOCKS, *, n_starts: int = 4, seed: int = 0, polish: bool = False,
              tol: float = 1e-8) -> tuple[float, np.ndarray | None]:
     """µ lower bound by power iteration, with the perturbation that achieves it.
@@ -696,7 +793,8 @@ def mu_sweep(Mf: np.ndarray, blocks, *, lower: bool = True, exact_rank_one: bool
     lo = np.zeros(nf)
     if lower:
         lo, _ = _lower_batch(Mf, blocks, n_starts=1)
-    return {"upper": up, "lower": lo, "method": "AB13MD upper, power-iteration lower"}
+        lo = np.maximum(lo, vertex_lower_batch(Mf, blocks)[0])
+    return {"upper": up, "lower": lo, "method": "AB13MD upper; power-iteration and real-vertex lower"}
 
 
 def _all_rank_one(Mf, tol=1e-6) -> bool:

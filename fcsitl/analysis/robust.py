@@ -6,7 +6,8 @@
 * ``np_peak``: ``max_ω σ̄(M22(jω))`` (the weighted mixed sensitivity from d to [e_p, e_u]),
 * ``rs``: robust stability against the three real parameters (:func:`robstab.robstab_M`),
 * ``rp``: µ of M for ``diag(δm, δc, δk, Δp)`` with the full complex ``1 × 2`` performance block,
-  upper bound AB13MD, lower bound power iteration and, at the peak, the worst-case-gain polish.
+  upper bound AB13MD; lower bound on the grid the better of power iteration and the real-parameter
+  sign vertices (:func:`mu.vertex_lower_batch`), and at the peak the worst-case-gain polish.
 
 Each peak is refined to a relative frequency accuracy of 1e-5 (golden section in log ω).
 """
@@ -19,7 +20,7 @@ import control as ct
 import numpy as np
 
 from ..errors import FcsitlError
-from .mu import RP_BLOCKS, _lower_batch, frequency_response, mu_lower, mu_upper, refine_peak
+from .mu import RP_BLOCKS, _lower_batch, frequency_response, mu_lower, mu_upper, refine_peak, vertex_lower_batch
 from .robstab import _axis, _nominal_stable, default_omega, robstab_M
 
 __all__ = ["robust_analysis", "robust_analysis_M", "plot_mu", "strip_curves"]
@@ -54,14 +55,21 @@ def robust_analysis_M(M: ct.StateSpace, *, omega=None, n_freq: int = 400, rtol: 
 
     # robust performance
     up = np.array([mu_upper(Mf[k], RP_BLOCKS).value for k in range(len(omega))])
-    lo, _ = _lower_batch(Mf, RP_BLOCKS, n_starts=1)
+    lo = vertex_lower_batch(Mf, RP_BLOCKS)[0]
+    weak = np.flatnonzero(lo < 0.999 * up)  # power iteration where the vertex bound is not tight
+    if weak.size:
+        lo_p, _ = _lower_batch(Mf[weak], RP_BLOCKS, n_starts=1)
+        lo[weak] = np.maximum(lo[weak], lo_p)
 
     def up_at(w):
         return mu_upper(frequency_response(M, [w])[0], RP_BLOCKS).value
 
     rp_up, rp_w = refine_peak(up_at, omega, up, rtol=rtol)
     Zpk = frequency_response(M, [rp_w])[0]
-    rp_lo, Dpk = mu_lower(Zpk, RP_BLOCKS, polish=polish)
+    lv, Dv = vertex_lower_batch(Zpk[None], RP_BLOCKS)
+    rp_lo, Dpk = mu_lower(Zpk, RP_BLOCKS, polish=polish and lv[0] < rp_up * (1 - 1e-9))
+    if lv[0] > rp_lo:
+        rp_lo, Dpk = float(lv[0]), Dv[0]
     kmax = int(np.argmax(lo))
     rp_lo_w = rp_w
     if lo[kmax] > rp_lo:
@@ -79,7 +87,8 @@ def robust_analysis_M(M: ct.StateSpace, *, omega=None, n_freq: int = 400, rtol: 
             "lower_frequency_rad_s": float(rp_lo_w),
             "gap": float((rp_up - rp_lo) / rp_up) if rp_up > 0 else 0.0,
             "det_check": det,
-            "method": "AB13MD (padded 2x2 performance block) upper; power iteration + worst-case-gain polish lower",
+            "method": "AB13MD (padded 2x2 performance block) upper; lower: real-parameter vertices + power "
+                      "iteration on the grid, worst-case-gain polish at the peak when needed",
         },
         "curves": {
             "omega": omega,
@@ -112,7 +121,8 @@ def robust_analysis(axis, K: ct.StateSpace, P: ct.StateSpace | None = None, n_fr
     rtol : float
         Relative frequency accuracy of each peak.
     polish : bool
-        Run the worst-case-gain lower bound at the RP peak.
+        Run the worst-case-gain lower bound at the RP peak when the vertex bound there is not
+        already equal to the upper bound.
 
     Returns
     -------

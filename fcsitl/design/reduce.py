@@ -177,7 +177,7 @@ def reduction_report(axis, K: ct.StateSpace, Kr: ct.StateSpace, *, P: ct.StateSp
             "step": _step(axis, C),
         }
     Ks, _ = split_stable(ct.ss(K))
-    out["hankel_singular_values"] = [float(x) for x in ct.hsvd(Ks)] if Ks.nstates else []
+    out["hankel_singular_values"] = [float(x) for x in np.real(ct.hsvd(Ks))] if Ks.nstates else []
     out["rp_below_1"] = bool(out["reduced"]["rp_mu"] < 1.0)
     return out
 

@@ -64,7 +64,7 @@ class SitlOptions:
     #: where the plant sends the scenario's SET_ATTITUDE_TARGET: "gcs" (with a barrier, works with
     #: every firmware version) or "hil" (first in the cycle's HIL datagram; needs a firmware that
     #: accepts it on the plant link, docs/mavlink.md)
-    setpoint_link: str = "gcs"
+    setpoint_link: str = "hil"  # SET_ATTITUDE_TARGET in the HIL bundle (the firmware accepts it there)
     start_timeout_s: float = 30.0
     flight_timeout_s: float | None = None  #: wall-clock limit of the flight (default from duration)
     extra_plant_args: list[str] = field(default_factory=list)

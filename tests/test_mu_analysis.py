@@ -19,7 +19,7 @@ import slycot
 
 from fcsitl.airframe import load_airframe
 from fcsitl.analysis.mu import _rank_one_lp, frequency_response
-from fcsitl.analysis.robstab import closed_loop_poles_with_delta, robstab
+from fcsitl.analysis.robstab import closed_loop_poles_with_delta, robstab, robstab_di
 from fcsitl.analysis.robust import plot_mu, robust_analysis, strip_curves
 from fcsitl.errors import FcsitlError
 from fcsitl.models.generalized import close_loop, generalized_plant
@@ -179,3 +179,18 @@ def test_closed_loop_poles_with_delta_matches_perturbed_plant():
     ev2 = ct.feedback(ct.series(K, perturbed_plant(ax, d)), 1).poles()
     for e in ev2:
         assert np.min(np.abs(ev1 - e)) < 1e-6 * max(1, abs(e))
+
+
+@pytest.mark.parametrize("ax,mu_ref,w_ref", [("pitch", 0.375324, 54.2505), ("roll", 0.350005, 62.5057)])
+def test_di_robust_stability(ax, mu_ref, w_ref):
+    # DI (rate loop + attitude loop, fcsitl.design.di) against (δm, δc, δk): no thesis number
+    # (the thesis calls DI "not robust" without a µ value); pinned to our exact values
+    r = robstab_di(ax)
+    assert r["exact"]
+    assert r["upper"] == pytest.approx(mu_ref, abs=2e-5)
+    assert r["peak_frequency_rad_s"] == pytest.approx(w_ref, rel=1e-4)
+    assert r["ab13md_upper_at_peak"] == pytest.approx(r["upper"], rel=1e-5)
+    assert r["poles_check"]["crosses"] and r["poles_check"]["relative_distance"] < 1e-6
+    assert r["plant_poles_check"]["relative_distance"] < 1e-6
+    # the DI loop has a pole at s = 0 that the perturbation channels cannot move (reported)
+    assert any(abs(p[0]) < 1e-9 and abs(p[1]) < 1e-9 for p in r["hidden_poles"])

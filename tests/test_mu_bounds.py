@@ -193,3 +193,25 @@ def test_vertex_lower_bound_batch_is_valid():
     # not applicable (no real block): zeros, never a false bound
     lo2, _ = vertex_lower_batch(Mf[:, :, :], [Block("complex")] * 3 + [Block("full", 1, 2)])
     assert np.all(lo2 == 0)
+
+
+def test_rank_one_lp_many_and_degenerate_cases():
+    # vertex enumeration vs scipy linprog on random and degenerate diagonals (equal phases,
+    # purely real, purely imaginary entries, an interior coordinate exactly at its bound)
+    from fcsitl.analysis.mu import _rank_one_lp
+
+    zs = [cmat(3, 1).ravel() for _ in range(200)]
+    zs += [np.array([1 + 1j, 2 + 2j, -0.5 - 0.5j]), np.array([1.0, -2.0, 0.5]) + 0j,
+           np.array([1j, 2j, -3j]), np.array([-0.35 - 0.04j, -0.0045 + 0.0375j, 0.0082 + 0.001j]),
+           np.array([1 + 1j, 1 - 1j, 0.0])]
+    for z in zs:
+        mu, d = _rank_one_lp(z[None])
+        assert mu[0] == pytest.approx(_rank_one_lp_ref(z), abs=1e-12 * (1 + np.abs(z).sum()))
+        assert np.all(np.abs(d[0]) <= 1 + 1e-12)
+        assert abs(np.dot(d[0], z.imag)) <= 1e-12 * (1 + np.abs(z).sum())
+        assert np.dot(d[0], z.real) == pytest.approx(mu[0], abs=1e-12)
+
+
+def _rank_one_lp_ref(z):
+    r = linprog(-z.real, A_eq=z.imag[None, :], b_eq=[0.0], bounds=[(-1, 1)] * len(z), method="highs")
+    return max(-r.fun, 0.0)

@@ -662,7 +662,8 @@ def mu_real_rank_one(M, blocks=RS_BLOCKS, *, check_rank: bool = True, rank_tol: 
     With ``M = a bᵀ`` (rank one) and ``z_i = M_ii = a_i b_i``,
     ``det(I - M diag δ) = 1 - Σ δ_i z_i``, so µ is the LP value
     ``max{Σ δ_i Re z_i : Σ δ_i Im z_i = 0, |δ_i| ≤ 1} = min_x Σ |Re z_i + x Im z_i|``
-    (Young's rank-one formula); for real z it is ``Σ |z_i|``.
+    (Young's rank-one formula); for real z it is ``Σ |z_i|``. Solved exactly by vertex
+    enumeration of the LP.
 
     Returns
     -------
@@ -686,42 +687,46 @@ def mu_real_rank_one(M, blocks=RS_BLOCKS, *, check_rank: bool = True, rank_tol: 
 def _rank_one_lp(z: np.ndarray):
     """Vectorized exact real µ of rank-one matrices from their diagonals z (nf × nr).
 
-    Returns µ (nf,) and the maximizing δ (nf × nr), |δ| ≤ 1, with Σ δ z = µ (real)."""
-    z = np.atleast_2d(z)
+    Solves ``max Σ δ_i Re z_i  s.t.  Σ δ_i Im z_i = 0, |δ_i| ≤ 1`` exactly by enumerating the
+    vertices of the feasible polytope: every sign pattern with all coordinates at ±1 that meets
+    the equality (to rounding), and every pattern with one free coordinate fixed by it. Returns
+    µ (nf,) and the maximizing δ (nf × nr) with Σ δ z = µ (real, ≥ 0).
+    """
+    z = np.atleast_2d(np.asarray(z, dtype=complex))
     nf, nr = z.shape
-    re, im = z.real, z.imag
-    # breakpoints x_j = -re_j/im_j; f(x) = Σ|re + x im| convex piecewise linear
-    scale = np.max(np.abs(z), axis=1, keepdims=True) + 1e-300
-    small = np.abs(im) <= 1e-13 * scale
-    with np.errstate(divide="ignore", invalid="ignore"):
-        xb = np.where(small, np.nan, -re / np.where(small, 1.0, im))
-    cand = np.concatenate([xb, np.zeros((nf, 1))], axis=1)  # x = 0 covers all-real rows
-    f = np.abs(re[:, None, :] + cand[:, :, None] * im[:, None, :]).sum(axis=2)
-    f = np.where(np.isnan(cand), np.inf, f)
-    allreal = np.all(small, axis=1)
-    k = np.argmin(f, axis=1)
-    mu = f[np.arange(nf), k]
-    mu = np.where(allreal, np.abs(re).sum(axis=1), mu)
-    xs = np.where(allreal, 0.0, cand[np.arange(nf), k])
-    delta = np.zeros((nf, nr))
-    for r in range(nf):
-        x = xs[r]
-        h = re[r] + x * im[r]
-        if allreal[r]:
-            delta[r] = np.sign(re[r])
-            continue
-        j = int(k[r]) if k[r] < nr else -1
-        d = np.sign(h)
-        if j >= 0:
-            d[j] = 0.0
-            # interior value cancelling the imaginary part
-            d[j] = -np.dot(d, im[r]) / im[r, j]
-            if abs(d[j]) > 1 + 1e-9:
-                # x is not optimal (numerical corner case): fall back to clipping
-                d[j] = np.clip(d[j], -1, 1)
-        delta[r] = d
-    mu_chk = (delta * re).sum(axis=1)
-    return np.where(mu > 0, mu_chk, 0.0), delta
+    c, a = z.real, z.imag
+    scale = np.sum(np.abs(z), axis=1) + 1e-300
+    signs = np.array([[1.0 if (k >> j) & 1 else -1.0 for j in range(nr)] for k in range(2 ** nr)])
+    # all coordinates at the bounds
+    val = signs @ c.T  # (2^nr, nf)
+    feas = np.abs(signs @ a.T) <= 1e-12 * scale[None, :]
+    best = np.where(feas, val, -np.inf).max(axis=0)
+    kbest = np.where(feas, val, -np.inf).argmax(axis=0)
+    best_delta = signs[kbest].copy()
+    best = np.where(np.isfinite(best), best, 0.0)
+    best_delta[~feas.any(axis=0)] = 0.0
+    # one free coordinate j, the others at the bounds
+    for j in range(nr):
+        others = [i for i in range(nr) if i != j]
+        aj = a[:, j]
+        ok_a = np.abs(aj) > 1e-14 * scale
+        for k in range(2 ** (nr - 1)):
+            sg = np.array([1.0 if (k >> t) & 1 else -1.0 for t in range(nr - 1)])
+            rest_a = a[:, others] @ sg
+            dj = np.where(ok_a, -rest_a / np.where(ok_a, aj, 1.0), 0.0)
+            feas_j = ok_a & (np.abs(dj) <= 1.0 + 1e-12)
+            dj = np.clip(dj, -1.0, 1.0)
+            v = c[:, others] @ sg + c[:, j] * dj
+            better = feas_j & (v > best)
+            if np.any(better):
+                best = np.where(better, v, best)
+                full = np.zeros((nf, nr))
+                full[:, others] = sg
+                full[:, j] = dj
+                best_delta[better] = full[better]
+    best = np.maximum(best, 0.0)
+    best_delta[best <= 0] = 0.0
+    return best, best_delta
 
 
 def mu_bounds(M, blocks=RP_BLOCKS, *, polish: bool = False, seed: int = 0) -> dict:

@@ -22,7 +22,7 @@ import numpy as np
 from ..errors import FcsitlError
 from .mu import RS_BLOCKS, _all_rank_one, _rank_one_lp, frequency_response, mu_lower, mu_upper, refine_peak
 
-__all__ = ["default_omega", "closed_loop_poles_with_delta", "robstab_M", "robstab"]
+__all__ = ["default_omega", "closed_loop_poles_with_delta", "robstab_M", "robstab", "di_uncertainty_loop", "robstab_di"]
 
 
 def default_omega(n_freq: int = 400) -> np.ndarray:
@@ -204,3 +204,71 @@ def _axis(axis):
 
         return load_airframe().axis(axis)
     return axis
+
+
+def di_uncertainty_loop(axis, K_di: ct.StateSpace) -> ct.StateSpace:
+    """Closed loop pertin(3) → pertout(3) of a dynamic-inversion controller.
+
+    ``K_di`` has inputs ``[attitude_cmd, attitude, rate]`` (``fcsitl.design.di``); the loop is
+    the uncertain rate dynamics (mass-damper-spring LFT), the attitude ``∫ rate`` and
+    ``u = K_di [0, attitude, rate]`` (rate loop and outer attitude loop together).
+    """
+    from ..models.uncertain import mds_lft
+
+    axis = _axis(axis)
+    K = ct.ss(K_di)
+    if K.ninputs != 3 or K.noutputs != 1:
+        raise FcsitlError(f"a DI controller has 3 inputs [attitude_cmd, attitude, rate] and 1 output; got {K.ninputs}x{K.noutputs}")
+    G = mds_lft(axis)
+    Gs = ct.ss(G.A, G.B, G.C, G.D, inputs=["u_m", "u_c", "u_k", "u"], outputs=["y_m", "y_c", "y_k", "rate"], name="G")
+    integ = ct.ss([[0.0]], [[1.0]], [[1.0]], [[0.0]], inputs=["rate"], outputs=["attitude"], name="I")
+    Kn = ct.ss(K.A, K.B, K.C, K.D, inputs=["attitude_cmd", "attitude", "rate"], outputs=["u"], name="K")
+    cmd = ct.ss([], [], [], [[0.0]], inputs=["zero"], outputs=["attitude_cmd"], name="cmd")
+    sys = ct.interconnect([Gs, integ, Kn, cmd], inputs=["u_m", "u_c", "u_k"], outputs=["y_m", "y_c", "y_k"])
+    return ct.ss(sys)
+
+
+def robstab_di(axis, K_di: ct.StateSpace | None = None, *, omega=None, rtol: float = 1e-5) -> dict:
+    """Robust stability margin of the DI loop (rate + attitude) against (δm, δc, δk).
+
+    Same result as :func:`robstab_M`; ``plant_poles_check`` re-checks the destabilizing δ with
+    :func:`fcsitl.design.di.di_closed_loop` around :func:`fcsitl.models.uncertain.perturbed_plant`.
+    Robust performance of DI is not defined here (DI has no Wp/Wu performance channel).
+    """
+    from ..design.di import di_closed_loop, di_controller
+    from ..models.uncertain import perturbed_plant
+
+    axis = _axis(axis)
+    K_di = di_controller(axis) if K_di is None else K_di
+    M_full = di_uncertainty_loop(axis, K_di)
+    # modes the perturbation channels neither excite nor see cannot be moved by any δ: drop them
+    # (and report them) before the nominal-stability check
+    M11 = ct.minreal(M_full, tol=1e-9, verbose=False)
+    ev_full = np.linalg.eigvals(np.asarray(M_full.A, float)) if M_full.nstates else np.zeros(0)
+    ev_min = list(np.linalg.eigvals(np.asarray(M11.A, float))) if M11.nstates else []
+    hidden = []
+    for e in ev_full:
+        if ev_min:
+            j = int(np.argmin(np.abs(np.asarray(ev_min) - e)))
+            if abs(ev_min[j] - e) <= 1e-6 * max(1.0, abs(e)):
+                ev_min.pop(j)
+                continue
+        hidden.append(complex(e))
+    res = robstab_M(M11, omega, rtol=rtol)
+    res["hidden_poles"] = [[float(e.real), float(e.imag)] for e in hidden]
+    if any(e.real >= -1e-9 for e in hidden):
+        res["note"] = ("the DI loop has pole(s) on the imaginary axis that no (δm, δc, δk) moves "
+                       f"(uncontrollable/unobservable from the perturbation channels): {res['hidden_poles']}")
+    d = np.asarray(res["worst_delta"])
+    if np.any(d != 0):
+        try:
+            G = perturbed_plant(axis, d)
+        except ValueError as e:
+            res["plant_poles_check"] = {"note": f"not checked with perturbed_plant: {e}"}
+        else:
+            ev = np.linalg.eigvals(np.asarray(di_closed_loop(axis, G).A, float))
+            w = res["peak_frequency_rad_s"]
+            j = int(np.argmin(np.abs(ev - 1j * w)))
+            res["plant_poles_check"] = {"pole": [float(ev[j].real), float(ev[j].imag)],
+                                        "relative_distance": float(abs(ev[j] - 1j * w) / max(w, 1.0))}
+    return res

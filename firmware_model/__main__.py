@@ -8,7 +8,7 @@ import sys
 
 from .control.chain import MODE_ATTITUDE, MODE_RATE
 from .control.setpoint import SCENARIOS
-from .link import contract
+from .link import can_bus, contract
 
 EXIT_OK = 0
 EXIT_INTERNAL = 1
@@ -55,6 +55,9 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--log", default="-", metavar="PATH|-", help="event log file (default stdout)")
     p.add_argument("--duration", type=float, default=None, metavar="SECONDS",
                    help="stop cleanly after this many wall-clock seconds")
+    can_bus.add_cli_arguments(p)
+    p.add_argument("--can-drop-every", type=int, default=0, metavar="K",
+                   help="fault injection: drop every K-th CAN frame the firmware sends (K >= 3; default 0: never)")
     return p
 
 
@@ -63,6 +66,14 @@ def main(argv=None) -> int:
     from .runtime import Config, Firmware, FirmwareError
 
     files = [f for item in args.coeffs for f in item.split(",") if f.strip()]
+    try:
+        can_cfg = can_bus.config_from_args(args)
+        if args.can_drop_every and not args.can_drop_every >= 3:
+            raise ValueError(f"--can-drop-every must be 0 or >= 3 (one drop per two-frame transfer), "
+                             f"got {args.can_drop_every}")
+    except ValueError as e:
+        print(f"firmware_model: error: {e}", file=sys.stderr)
+        return EXIT_USAGE
     if args.log == "-":
         out = sys.stdout
     else:
@@ -93,6 +104,10 @@ def main(argv=None) -> int:
         stats_file=args.stats_file,
         duration_s=args.duration,
         anti_windup=not args.no_anti_windup,
+        can_bus=can_cfg,
+        can_log=args.can_log,
+        can_status_timeout_s=args.can_status_timeout,
+        can_drop_every=args.can_drop_every if can_cfg is not None else 0,
     )
     fw = None
     stop_early = []

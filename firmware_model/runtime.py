@@ -26,6 +26,7 @@ from .control import setpoint as spm
 from .control.chain import AXIS_ORDER, MODE_ATTITUDE, MODE_RATE, AxisController, ControlChain
 from .health import LinkMonitor, attitude_ok, gyro_ok, quaternion_ok
 from .link import contract
+from .link import dronecan_codec as dc
 from .link.mavio import Decoder, Encoder
 from .params import ParamError, ParamTable, default_specs
 from .stats import PeriodStats, RingStats, lockstep_due, next_deadline
@@ -73,6 +74,11 @@ class Config:
     stats_file: str | None = None
     duration_s: float | None = None
     anti_windup: bool = True
+    #: CAN actuator bus (docs/can.md): a ``can_bus.BusConfig``, or None for MAVLink only
+    can_bus: object = None
+    can_log: str | None = None  #: frame log (``.asc`` default, ``.blf`` by suffix)
+    can_status_timeout_s: float = 0.1  #: servo Status silence [s, firmware clock] -> failsafe
+    can_drop_every: int = 0  #: fault injection: drop every k-th ArrayCommand frame sent (0: never)
 
 
 def load_coefficients(path: str, rate_hz: float | None = None):
@@ -208,6 +214,9 @@ class Firmware:
         self.stream_due = {mid: 0.0 for mid in contract.STREAMS}
         self.stop_reason = None
         self._ctl_buf = [0.0] * 16
+        self.can = None  #: can_bus.ActuatorBusMaster when cfg.can_bus is set (opened in open())
+        self.can_fault = None  #: the FaultyBus wrapper under fault injection
+        self.servo_failsafes = 0
         # ---- stored parameters last (they may switch controllers)
         if cfg.params_file and Path(cfg.params_file).exists():
             self._load_params_file()
@@ -310,10 +319,33 @@ class Firmware:
         self.hil_sock = self._bind(tuple(self.cfg.hil), "--hil")
         try:
             self.gcs_sock = self._bind(tuple(self.cfg.gcs), "--gcs")
+            if self.cfg.can_bus is not None:
+                self._open_can()
         except FirmwareError:
-            self.hil_sock.close()
-            self.hil_sock = None
+            self.close()
             raise
+
+    def _open_can(self) -> None:
+        """Open the actuator bus master (python-can is imported only when CAN is used)."""
+        import can
+
+        from .link import can_bus
+
+        cfg = self.cfg
+        try:
+            bus = can_bus.open_bus(cfg.can_bus)
+        except can.CanError as e:
+            raise FirmwareError(f"{e}; choose another bus with --can-bus SPEC (docs/can.md)") from None
+        if cfg.can_drop_every:
+            bus = self.can_fault = can_bus.FaultyBus(bus, can_bus.FaultPlan(drop_every=cfg.can_drop_every), own=True)
+        try:
+            self.can = can_bus.ActuatorBusMaster(bus, log_path=cfg.can_log,
+                                                 status_timeout_s=cfg.can_status_timeout_s)
+        except (OSError, ValueError) as e:
+            bus.shutdown()
+            raise FirmwareError(f"cannot open the CAN frame log {cfg.can_log}: {e}") from None
+        self._can_bus = bus
+        self._can_ids = (dc.ACTUATOR_ID["roll"], dc.ACTUATOR_ID["pitch"])
 
     @property
     def hil_address(self):
@@ -331,6 +363,10 @@ class Firmware:
                 except OSError:
                     pass
         self.hil_sock = self.gcs_sock = None
+        if self.can is not None:
+            self.can.close()  # the frame log
+            self._can_bus.shutdown()
+            self.can = None
 
     def _sendto(self, sock, data: bytes, addr) -> None:
         try:
@@ -406,6 +442,8 @@ class Firmware:
         self.sensor_time_us = m.time_usec
         if not self.cfg.lockstep:
             return
+        if self.can is not None:  # servo Status in, judged on simulation time
+            self._can_poll(m.time_usec * 1e-6)
         if self.pending is not None:  # the previous sensor never got its attitude
             self._answer(stale=True)
         self.pending = (m.time_usec, valid, time.monotonic())
@@ -451,10 +489,51 @@ class Firmware:
         c = self._ctl_buf
         c[contract.CONTROL_INDEX["roll"]] = float(self.chain.u[0])
         c[contract.CONTROL_INDEX["pitch"]] = float(self.chain.u[1])
+        if self.can is not None:  # the servos' commands first; HIL_ACTUATOR_CONTROLS stays the lockstep token
+            self._can_send(time_usec)
         mode = contract.MODE_HIL | (contract.MODE_ARMED if self.armed else 0)
         msg = self.hil_enc.mav.hil_actuator_controls_encode(int(time_usec), c, mode, flags)
         self._sendto(self.hil_sock, self.hil_enc.pack(msg), self.hil_peer)
         self.actuator_tx += 1
+
+    # ------------------------------------------------------------------ CAN actuator bus
+    def _can_send(self, time_usec: int) -> None:
+        """One ArrayCommand with this cycle's outputs (safe while disarmed or in failsafe).
+
+        Lockstep: cycle number from the sensor time, the Status clock is simulation time.
+        Real time: the firmware's own cycle counter and clock. The Status watch starts with
+        the first command sent while armed (servos are required while flying)."""
+        if self.cfg.lockstep:
+            cycle = dc.cycle_from_time_us(time_usec, self.period * 1e6)
+            now = time_usec * 1e-6
+        else:
+            cycle, now = self.cycles, self.fw_time
+        r, p = self._can_ids
+        self.can.send(cycle, {r: float(self.chain.u[0]), p: float(self.chain.u[1])},
+                      now=now if self.armed else None)
+
+    def _can_poll(self, now: float) -> None:
+        """Read servo Status; act on the status-timeout transition."""
+        m = self.can
+        m.poll(now=now)
+        ev = m.event
+        if ev is None:
+            return
+        if ev == "lost":
+            self.servo_failsafes += 1
+            ids = ",".join(str(a) for a in m.monitor.lost_ids)
+            self.log("failsafe", reason="servo_status_lost", actuators=ids,
+                     timeout_s=m.monitor.timeout_s, armed=self.armed)
+            self.statustext(mavlink.MAV_SEVERITY_CRITICAL, "Servo status lost: failsafe, outputs safe")
+        elif ev == "restored":
+            self.log("recovered", reason="servo_status_restored")
+            self.statustext(mavlink.MAV_SEVERITY_NOTICE, "Servo status restored")
+        elif ev == "connected":
+            self.log("servos_connected")
+
+    @property
+    def servo_failsafe(self) -> bool:
+        return self.can is not None and self.can.failsafe
 
     def _link_event(self, ev) -> None:
         if ev is None:
@@ -491,7 +570,7 @@ class Firmware:
         """One control cycle on the latest accepted sensors."""
         t0 = time.perf_counter()
         self.cycles += 1
-        if self.armed and self.link.healthy and self.have_rate:
+        if self.armed and self.link.healthy and self.have_rate and not (self.can is not None and self.can.failsafe):
             if sensor_valid:
                 self._update_setpoint()
                 self.chain.step(self.sp.mode, self.sp.att, self.sp.rate, self.rate, self.att)
@@ -728,7 +807,7 @@ class Firmware:
         return int(self.fw_time * 1000.0) & 0xFFFFFFFF
 
     def system_status(self) -> int:
-        if self.link.failsafe:
+        if self.link.failsafe or self.servo_failsafe:
             return mavlink.MAV_STATE_CRITICAL
         if self.armed:
             return mavlink.MAV_STATE_ACTIVE
@@ -884,6 +963,8 @@ class Firmware:
             self.latency.add((start - deadline) * 1e6)
             self.period_stats.tick(start * 1e6)
             self.fw_time = start - t0
+            if self.can is not None:
+                self._can_poll(self.fw_time)
             self.cycle(True)
             self.send_actuators(self.sensor_time_us, 0)
             self.housekeeping()
@@ -900,7 +981,7 @@ class Firmware:
                 "inputs": c.input_names,
             }
         hd, gd = self.hil_dec, self.gcs_dec
-        return {
+        d = {
             "schema": "firmware_model.stats",
             "schema_version": 1,
             "mode": "lockstep" if self.cfg.lockstep else "realtime",
@@ -926,6 +1007,8 @@ class Firmware:
             },
             "failsafes": self.link.failsafes,
             "failsafe_active": self.link.failsafe,
+            "servo_failsafes": self.servo_failsafes,
+            "servo_failsafe_active": self.servo_failsafe,
             "hil": {
                 "sensors_rx": self.sensors_rx,
                 "attitude_rx": self.attitude_rx,
@@ -937,6 +1020,14 @@ class Firmware:
             "controllers": ctrls,
             "exit": self.stop_reason or "error",
         }
+        if self.can is not None:
+            can_stats = self.can.stats()
+            can_stats["bus"] = self.cfg.can_bus.describe()
+            can_stats["log"] = self.can.endpoint.log_path
+            if self.can_fault is not None:
+                can_stats["fault_dropped"] = self.can_fault.dropped
+            d["can"] = can_stats
+        return d
 
     def write_stats(self, path: str) -> None:
         p = Path(path)

@@ -29,6 +29,23 @@ def register(subparsers) -> None:
                    help="also send telemetry to this ground station (QGroundControl, MAVProxy)")
     p.add_argument("--timeout-ms", type=float, default=100.0,
                    help="plant's lockstep answer timeout before a re-send [ms] (default 100)")
+    g = p.add_argument_group("CAN actuator bus (docs/can.md)")
+    g.add_argument("--actuator-bus", choices=("mavlink", "can"), default="mavlink",
+                   help="actuator commands over MAVLink HIL_ACTUATOR_CONTROLS (default) or DroneCAN "
+                        "ArrayCommand/Status (MAVLink still carries sensors and lockstep timing)")
+    g.add_argument("--can-bus", default=None, metavar="SPEC",
+                   help="CAN bus for both processes (default: udp_multicast on a free port of this run, "
+                        "loopback only); e.g. socketcan:vcan0")
+    g.add_argument("--can-log-format", choices=("asc", "blf"), default="asc",
+                   help="frame logs firmware_can.FMT and plant_can.FMT in --out (default asc)")
+    g.add_argument("--can-drop-every", type=int, default=0, metavar="K",
+                   help="fault injection: the firmware drops every K-th ArrayCommand frame (K >= 3)")
+    g.add_argument("--can-drop-status-every", type=int, default=0, metavar="K",
+                   help="fault injection: the plant drops every K-th servo Status frame (K >= 3)")
+    g.add_argument("--can-wait-ms", type=float, default=None, metavar="MS",
+                   help="plant's wall-clock wait for the cycle's ArrayCommand after the MAVLink answer (default 5)")
+    g.add_argument("--can-status-timeout", type=float, default=None, metavar="S",
+                   help="firmware: servo Status silence [s] that raises the failsafe (default 0.1)")
     p.add_argument("--quiet", action="store_true", help="no progress lines on stderr")
     p.add_argument("--json", action="store_true", help="print summary.json on stdout")
     p.set_defaults(func=run)
@@ -49,6 +66,13 @@ def run(args) -> int:
         gcs=args.gcs,
         progress=not args.quiet,
         timeout_ms=args.timeout_ms,
+        actuator_bus=args.actuator_bus,
+        can_bus=args.can_bus,
+        can_log_format=args.can_log_format,
+        can_drop_every=args.can_drop_every,
+        can_drop_status_every=args.can_drop_status_every,
+        can_wait_ms=args.can_wait_ms,
+        can_status_timeout_s=args.can_status_timeout,
     )
     code, summary = run_sitl(opts)
     if args.json:

@@ -8,7 +8,7 @@ import os
 import signal
 import sys
 
-from firmware_model.link import contract
+from firmware_model.link import can_bus, contract
 
 from ..errors import FcsitlError
 
@@ -49,6 +49,14 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument("--out", default=None, metavar="DIR", help="write plant.csv, plant_stats.json, hil.tlog here")
     p.add_argument("--progress", action="store_true", help="progress lines on stderr")
     p.add_argument("--json", action="store_true", help="print the link statistics as JSON on stdout at the end")
+    can_bus.add_cli_arguments(p)  # --can-log default: OUT/plant_can.asc
+    p.add_argument("--can-wait-ms", type=float, default=None, metavar="MS",
+                   help="lockstep: wall-clock wait for the cycle's ArrayCommand after the MAVLink answer "
+                        "(default 5; returns as soon as it is complete)")
+    p.add_argument("--can-drop-every", type=int, default=0, metavar="K",
+                   help="fault injection: drop every K-th CAN frame the plant sends (K >= 3; default 0: never)")
+    p.add_argument("--can-status-off-after", type=int, default=None, metavar="CYCLE",
+                   help="fault injection: send no servo Status from this cycle on (tests the firmware's failsafe)")
 
 
 def _addr(text: str, what: str) -> tuple[str, int]:
@@ -70,6 +78,11 @@ def run(args) -> int:
         raise FcsitlError(f"--loss must be a percentage in [0, 100), got {args.loss}")
     if args.timeout_ms <= 0 or args.max_resends < 0 or args.dead_after < 1 or args.dead_time <= 0:
         raise FcsitlError("--timeout-ms and --dead-time must be > 0, --max-resends >= 0 and --dead-after >= 1")
+    can_cfg = can_bus.config_from_args(args)  # ValueError: a bad --can-bus spec
+    if args.can_drop_every and not args.can_drop_every >= 3:
+        raise FcsitlError(f"--can-drop-every must be 0 or >= 3, got {args.can_drop_every}")
+    if args.can_wait_ms is not None and not args.can_wait_ms >= 0:
+        raise FcsitlError(f"--can-wait-ms must be >= 0, got {args.can_wait_ms}")
     af = load_airframe(args.airframe)
     scn = load_scenario(args.scenario)
     rate = float(args.rate or af.loop_rate_hz)
@@ -95,10 +108,13 @@ def run(args) -> int:
     out = args.out
     if out:
         os.makedirs(out, exist_ok=True)
+    servo = _open_servos(args, can_cfg, out, lockstep=cfg.lockstep) if can_cfg is not None else None
     try:
         sim = Simulator(core, cfg, tlog_path=os.path.join(out, "hil.tlog") if out else None,
-                        on_hold=lambda: print("HOLD waiting for arming", flush=True))
+                        on_hold=lambda: print("HOLD waiting for arming", flush=True), servo=servo)
     except OSError as e:
+        if servo is not None:
+            servo.close()
         raise FcsitlError(f"cannot open the simulator socket on {args.bind}: {e.strerror or e}") from None
     host, port = sim.address
     print(f"READY sim={host}:{port} firmware={cfg.firmware[0]}:{cfg.firmware[1]} "
@@ -120,7 +136,10 @@ def run(args) -> int:
           f"resends={st.resends} lost={st.lost_out + st.lost_in}", flush=True)
     if st.aborted:
         print(f"plant: {st.aborted}", file=sys.stderr, flush=True)
-    meta = {
+    meta = {}
+    if servo is not None:
+        meta["can"] = sim.can_stats()
+    meta.update({
         "exit_code": code,
         "seed": args.seed,
         "loss_pct": args.loss,
@@ -130,7 +149,7 @@ def run(args) -> int:
         "scenario_name": scn.name,
         "airframe": af.source,
         "scenario_mode": scn.mode,
-    }
+    })
     d = st.as_dict()
     if out:
         d = write_outputs(core, st, out, meta)
@@ -139,6 +158,32 @@ def run(args) -> int:
     if args.json:
         print(json.dumps(d, indent=1))
     return code if code != EXIT_OK else 0
+
+
+def _open_servos(args, can_cfg, out, lockstep: bool):
+    """The plant's servos on the CAN actuator bus (docs/can.md); FcsitlError if it cannot open."""
+    import can
+
+    from . import can_servo
+
+    log = args.can_log or (os.path.join(out, "plant_can.asc") if out else None)
+    try:
+        bus = can_bus.open_bus(can_cfg)
+    except can.CanError as e:
+        raise FcsitlError(f"{e}; choose another bus with --can-bus SPEC (docs/can.md)") from None
+    fault = None
+    if args.can_drop_every:
+        bus = fault = can_bus.FaultyBus(bus, can_bus.FaultPlan(drop_every=args.can_drop_every), own=True)
+    try:
+        node = can_servo.ServoBusNode(bus, log_path=log, lockstep=lockstep)
+    except (OSError, ValueError) as e:
+        bus.shutdown()
+        raise FcsitlError(f"cannot open the CAN frame log {log}: {e}") from None
+    from .sim import ServoLink
+
+    return ServoLink(node, bus, fault, can_cfg.describe(),
+                     can_servo.DEFAULT_COMMAND_WAIT_S if args.can_wait_ms is None else args.can_wait_ms / 1000.0,
+                     args.can_status_off_after)
 
 
 def main(argv=None) -> int:

@@ -28,6 +28,7 @@ import time
 from dataclasses import dataclass, field
 
 from firmware_model.link import contract
+from firmware_model.link import dronecan_codec as dc
 from firmware_model.link.contract import mavlink
 
 from . import mavfast as mf
@@ -169,10 +170,44 @@ class GcsSide:
         return bool(hb.base_mode & contract.MODE_ARMED)
 
 
+class ServoLink:
+    """A :class:`~fcsitl.plant.can_servo.ServoBusNode` with its bus and the run's CAN options."""
+
+    def __init__(self, node, bus, fault, describe: str, wait_s: float, status_off_after: int | None):
+        self.node, self.bus, self.fault = node, bus, fault
+        self.describe = describe
+        self.wait_s = wait_s
+        self.status_off_after = status_off_after
+        self.ids = (dc.ACTUATOR_ID["roll"], dc.ACTUATOR_ID["pitch"])  # the order of model pairs
+
+    def sends_status(self, k: int) -> bool:
+        return self.status_off_after is None or k < self.status_off_after
+
+    def positions(self, model) -> dict[int, float]:
+        """Servo positions to report: actuator id -> deflection [normalized]."""
+        d = model.deflections()  # (roll, pitch)
+        return {self.ids[0]: d[0], self.ids[1]: d[1]}
+
+    def stats(self) -> dict:
+        d = self.node.stats()
+        d["bus"] = self.describe
+        d["log"] = self.node.endpoint.log_path
+        if self.fault is not None:
+            d["fault_dropped"] = self.fault.dropped
+        if self.status_off_after is not None:
+            d["status_off_after"] = self.status_off_after
+        return d
+
+    def close(self) -> None:
+        self.node.close()
+        self.bus.shutdown()
+
+
 class Simulator:
     """Runs one flight of a :class:`FlightCore` against the firmware."""
 
-    def __init__(self, core: FlightCore, cfg: LinkConfig, tlog_path=None, log=sys.stderr, on_hold=None):
+    def __init__(self, core: FlightCore, cfg: LinkConfig, tlog_path=None, log=sys.stderr, on_hold=None,
+                 servo: ServoLink | None = None):
         if cfg.setpoint_link not in ("gcs", "hil"):
             raise ValueError(f"setpoint_link must be 'gcs' or 'hil', got {cfg.setpoint_link!r}")
         if cfg.setpoint_link == "gcs" and cfg.firmware_gcs is None:
@@ -193,6 +228,10 @@ class Simulator:
         self._ts = 0
         self._rxbuf = bytearray(65536)
         self._lossy = core.loss > 0.0
+        self.servo = servo  #: the CAN actuator bus (ServoLink) or None: commands from MAVLink
+
+    def can_stats(self) -> dict | None:
+        return None if self.servo is None else self.servo.stats()
 
     def close(self) -> None:
         try:
@@ -203,6 +242,8 @@ class Simulator:
             if self._tlog:
                 self._tlog.close()
                 self._tlog = None
+            if self.servo is not None:
+                self.servo.close()
 
     # -- I/O helpers ---------------------------------------------------------------------
     def _log_frames(self, frames) -> None:
@@ -365,6 +406,10 @@ class Simulator:
         armed = False
         armed_once = False
         silent_since = 0.0
+        servo = self.servo
+        if servo is not None:
+            node, wait_can = servo.node, servo.wait_s
+            c_roll, c_pitch = servo.ids
         t_start = time.perf_counter()
         cpu0 = time.process_time()
         last = [t_start]
@@ -412,6 +457,9 @@ class Simulator:
                 if unanswered >= cfg.dead_after or time.perf_counter() - silent_since >= cfg.dead_time_s:
                     return self._abort(k, t_start, f"the firmware stopped answering at t = {k / core.rate_hz:.3f} s",
                                        EXIT_FIRMWARE_LOST)
+                if servo is not None:  # whatever command the bus has for this cycle (else held)
+                    u = node.poll(k, 0.0)
+                    u_roll, u_pitch = u[c_roll], u[c_pitch]
                 core.finish_cycle(False, u_roll, u_pitch, armed)
             else:
                 unanswered = 0
@@ -424,7 +472,12 @@ class Simulator:
                     armed_once = True
                 elif armed_once:
                     st.disarmed_in_flight += 1
+                if servo is not None:  # the servos obey the ArrayCommand, not HIL_ACTUATOR_CONTROLS
+                    u = node.poll(k, wait_can)
+                    u_roll, u_pitch = u[c_roll], u[c_pitch]
                 core.finish_cycle(True, u_roll, u_pitch, armed)
+            if servo is not None and servo.sends_status(k):
+                node.send_status(k, servo.positions(core.model))
             if cfg.progress:
                 self._progress(k, t_start, last)
         st.cycles = core.n
@@ -493,7 +546,12 @@ class Simulator:
                 st.answered += 1
             else:
                 st.stepped_on += 1
+            if self.servo is not None:  # the newest ArrayCommand (held when none is fresh)
+                u = self.servo.node.poll_latest()
+                u_roll, u_pitch = u[self.servo.ids[0]], u[self.servo.ids[1]]
             core.finish_cycle(fresh, u_roll, u_pitch, armed)
+            if self.servo is not None and self.servo.sends_status(k):
+                self.servo.node.send_status(k, self.servo.positions(core.model))
             fresh = False
             if last_rx is None and time.perf_counter() - t_start > cfg.connect_timeout_s:
                 st.aborted = "the firmware never sent controls"

@@ -68,6 +68,14 @@ class SitlOptions:
     start_timeout_s: float = 30.0
     flight_timeout_s: float | None = None  #: wall-clock limit of the flight (default from duration)
     extra_plant_args: list[str] = field(default_factory=list)
+    #: where actuator commands travel: "mavlink" (HIL_ACTUATOR_CONTROLS) or "can" (DroneCAN, docs/can.md)
+    actuator_bus: str = "mavlink"
+    can_bus: str | None = None  #: bus spec; None: udp_multicast on a free port of this run
+    can_log_format: str = "asc"  #: frame logs firmware_can.<fmt> and plant_can.<fmt> ("asc" or "blf")
+    can_drop_every: int = 0  #: fault injection: the firmware drops every k-th ArrayCommand frame
+    can_drop_status_every: int = 0  #: fault injection: the plant drops every k-th Status frame
+    can_wait_ms: float | None = None  #: plant's wait for the cycle's command after the MAVLink answer
+    can_status_timeout_s: float | None = None  #: firmware's Status silence before its failsafe
     log: object = None  #: stream for progress lines (default stderr)
 
 
@@ -266,6 +274,59 @@ def proc_cpu_s(pid: int) -> float | None:
         return None
 
 
+CAN_LOG_FORMATS = ("asc", "blf")
+
+
+def free_udp_port(host: str = contract.HOST) -> int:
+    """A UDP port free right now (a per-run CAN bus: concurrent runs must not share one)."""
+    with socket.socket(socket.AF_INET, socket.SOCK_DGRAM) as s:
+        s.bind((host, 0))
+        return s.getsockname()[1]
+
+
+def can_arguments(opts: SitlOptions, spec: str, out: Path) -> tuple[list[str], list[str]]:
+    """(firmware argv, plant argv) additions for the CAN actuator bus."""
+    fmt = opts.can_log_format
+    fw = ["--actuator-bus", "can", "--can-bus", spec, "--can-log", str(out / f"firmware_can.{fmt}")]
+    pl = ["--actuator-bus", "can", "--can-bus", spec, "--can-log", str(out / f"plant_can.{fmt}")]
+    if opts.can_drop_every:
+        fw += ["--can-drop-every", str(opts.can_drop_every)]
+    if opts.can_status_timeout_s is not None:
+        fw += ["--can-status-timeout", repr(opts.can_status_timeout_s)]
+    if opts.can_drop_status_every:
+        pl += ["--can-drop-every", str(opts.can_drop_status_every)]
+    if opts.can_wait_ms is not None:
+        pl += ["--can-wait-ms", repr(opts.can_wait_ms)]
+    return fw, pl
+
+
+def _check_can_options(opts: SitlOptions) -> None:
+    if opts.actuator_bus not in ("mavlink", "can"):
+        raise SitlError(f"--actuator-bus must be mavlink or can, got {opts.actuator_bus!r}")
+    if opts.can_log_format not in CAN_LOG_FORMATS:
+        raise SitlError(f"--can-log-format must be one of {', '.join(CAN_LOG_FORMATS)}, got {opts.can_log_format!r}")
+    for name, k in (("--can-drop-every", opts.can_drop_every), ("--can-drop-status-every", opts.can_drop_status_every)):
+        if k and not k >= 3:
+            raise SitlError(f"{name} must be 0 or >= 3 (one drop per two-frame transfer), got {k}")
+    if opts.actuator_bus == "mavlink" and (opts.can_bus or opts.can_drop_every or opts.can_drop_status_every):
+        raise SitlError("the --can-* options need --actuator-bus can")
+    if opts.can_bus is not None:
+        from firmware_model.link import can_bus
+
+        try:
+            can_bus.parse_bus_spec(opts.can_bus)
+        except ValueError as e:
+            raise SitlError(f"--can-bus: {e}") from None
+
+
+def _last_line(path: Path) -> str:
+    try:
+        lines = [ln for ln in path.read_text(errors="replace").splitlines() if ln.strip()]
+    except OSError:
+        return ""
+    return lines[-1].strip() if lines else ""
+
+
 def _parse_ready(line: str) -> dict:
     return dict(kv.split("=", 1) for kv in line.split()[1:] if "=" in kv)
 
@@ -315,6 +376,7 @@ def run_sitl(opts: SitlOptions) -> tuple[int, dict]:
 
     if not 0.0 <= opts.loss_pct < 100.0:
         raise SitlError(f"--loss must be a percentage in [0, 100), got {opts.loss_pct}")
+    _check_can_options(opts)
     af = load_airframe(opts.airframe)
     scn = load_scenario(opts.scenario)
     out = Path(opts.out) if opts.out else default_out_dir(scn.name)
@@ -348,7 +410,13 @@ def run_sitl(opts: SitlOptions) -> tuple[int, dict]:
         "scenario": {"name": scn.name, "source": scn.source, "duration_s": scn.duration_s, "mode": scn.mode},
         "airframe": af.source,
         "controllers": ctl_info,
+        "actuator_bus": opts.actuator_bus,
     }
+    can_fw_args = can_plant_args = []
+    if opts.actuator_bus == "can":
+        can_spec = opts.can_bus or f"udp_multicast::{free_udp_port()}"
+        can_fw_args, can_plant_args = can_arguments(opts, can_spec, out)
+        summary["can"] = {"bus": can_spec}
     fw = plant = gcs = None
     fw_err = open(out / "firmware.stderr", "w")
     old_term = None
@@ -366,6 +434,7 @@ def run_sitl(opts: SitlOptions) -> tuple[int, dict]:
                 "--stats-file", str(out / "firmware_stats.json"), "--log", str(out / "firmware.log")]
         if opts.gcs:
             argv += ["--gcs-peer", f"{gcs_fwd[0]}:{gcs_fwd[1]}"]
+        argv += can_fw_args
         fw = Proc("firmware", argv, fw_err)
         say(f"started firmware (pid {fw.pid})")
         ready = _parse_ready(fw.wait_line("READY", opts.start_timeout_s))
@@ -394,6 +463,7 @@ def run_sitl(opts: SitlOptions) -> tuple[int, dict]:
             pargv.append("--bundle")
         if opts.progress:
             pargv.append("--progress")
+        pargv += can_plant_args
         pargv += opts.extra_plant_args
         plant = Proc("plant simulator", pargv, None)
         say(f"started plant simulator (pid {plant.pid})")
@@ -472,7 +542,13 @@ def run_sitl(opts: SitlOptions) -> tuple[int, dict]:
                                 "firmware": {"pid": fw.pid, "exit_code": fcode}}
         code = 0 if not events else 1
     except SitlError as e:
-        events.append(str(e))
+        msg = str(e)
+        if fw is not None and fw.poll() not in (None, 0):
+            fw_err.flush()
+            why = _last_line(out / "firmware.stderr")
+            if why:
+                msg += f" ({why})"
+        events.append(msg)
         code = 1
     finally:
         for p in (plant, fw):
@@ -513,6 +589,7 @@ def run_sitl(opts: SitlOptions) -> tuple[int, dict]:
         "setpoints_sent": pstats.get("setpoints_sent"),
         "hold_keepalives": pstats.get("hold_keepalives"),
         "failsafes": fstats.get("failsafes"),
+        "servo_failsafes": fstats.get("servo_failsafes"),
         "firmware_cycles": fstats.get("cycles"),
         "firmware_overruns": fstats.get("overruns"),
         "firmware_rejected_sensors": fstats.get("rejected_sensors"),
@@ -525,7 +602,12 @@ def run_sitl(opts: SitlOptions) -> tuple[int, dict]:
     fcpu = summary.pop("firmware_cpu_s", None)
     if cyc and fcpu is not None:  # /proc tick resolution: 10 ms over the flight
         summary["run"]["firmware_cpu_us_per_cycle"] = fcpu / cyc * 1e6
+    if opts.actuator_bus == "can":
+        summary["can"]["firmware"] = fstats.get("can")
+        summary["can"]["plant"] = pstats.get("can")
+    fmt = opts.can_log_format
     summary["files"] = {k: str(out / v) for k, v in (
+        ("firmware_can_log", f"firmware_can.{fmt}"), ("plant_can_log", f"plant_can.{fmt}"),
         ("hil_tlog", "hil.tlog"), ("gcs_tlog", "gcs.tlog"), ("csv", "plant.csv"), ("response_png", "response.png"),
         ("actuators_png", "actuators.png"), ("plant_stats", "plant_stats.json"),
         ("firmware_stats", "firmware_stats.json"), ("firmware_log", "firmware.log")) if (out / v).exists()}

@@ -42,6 +42,8 @@ def register(subparsers) -> None:
                    help="fault injection: the firmware drops every K-th ArrayCommand frame (K >= 3)")
     g.add_argument("--can-drop-status-every", type=int, default=0, metavar="K",
                    help="fault injection: the plant drops every K-th servo Status frame (K >= 3)")
+    g.add_argument("--can-status-off-after", type=int, default=None, metavar="CYCLE",
+                   help="fault injection: the plant sends no servo Status from this cycle on (firmware failsafe)")
     g.add_argument("--can-wait-ms", type=float, default=None, metavar="MS",
                    help="plant's wall-clock wait for the cycle's ArrayCommand after the MAVLink answer (default 5)")
     g.add_argument("--can-status-timeout", type=float, default=None, metavar="S",
@@ -73,6 +75,7 @@ def run(args) -> int:
         can_drop_status_every=args.can_drop_status_every,
         can_wait_ms=args.can_wait_ms,
         can_status_timeout_s=args.can_status_timeout,
+        can_status_off_after=args.can_status_off_after,
     )
     code, summary = run_sitl(opts)
     if args.json:

@@ -70,3 +70,49 @@ def linear_rate_response(coeffs, axis, r: np.ndarray, d: np.ndarray | None = Non
         y[k] = yk
         u[k] = uk
     return {"y": y, "u": u}
+
+
+def closed_loop_impulses(coeffs, axis, n: int, perturbation=None) -> dict:
+    """Impulse responses of the discrete rate loop (r = 0) to an error injected at one sample.
+
+    ``h_input``: a unit error added to the command applied to the plant at sample 0 (what
+    quantizing the actuator command does; the controller's own state never sees it);
+    ``h_sensor``: a unit error added to the measured rate at sample 0 (what rounding the gyro
+    does). Each is the body rate at samples ``0..n-1`` [rad/s per unit]. The rate difference of
+    two flights whose applied commands differ by ``e_k`` is ``sum_j h_input[j] e_{n-j}``, so
+    ``sum_j |h_input[j]| |e|_max`` bounds it (linear loop: no saturation).
+    """
+    names = coeffs.input_names
+    bad = [nm for nm in names if nm not in RATE_INPUTS]
+    if bad:
+        raise ValueError(f"rate-loop controllers only; inputs {bad} need attitude")
+    if perturbation is not None and perturbation.delta is not None:
+        G = perturbed_plant(axis, perturbation.delta)
+    elif perturbation is not None and (perturbation.wn_pct or perturbation.zeta_pct):
+        G = plant_from_percent(axis, perturbation.wn_pct, perturbation.zeta_pct)
+    else:
+        G = nominal_plant(axis)
+    Gd = ct.sample_system(G, coeffs.dt, method="zoh")
+    Ap, Bp, Cp = (np.asarray(M, float) for M in (Gd.A, Gd.B, Gd.C))
+    Cp = Cp[0]
+    A, B = coeffs.A, coeffs.B
+    C, D = coeffs.C.reshape(-1), coeffs.D.reshape(-1)
+    out = {}
+    for which in ("input", "sensor"):
+        xp = np.zeros(Ap.shape[0])
+        xk = np.zeros(A.shape[0])
+        y = np.zeros(n)
+        sig = np.zeros(len(names))
+        for k in range(n):
+            yk = float(Cp @ xp)
+            ym = yk + (1.0 if which == "sensor" and k == 0 else 0.0)
+            vals = {"rate_error": -ym, "rate_cmd": 0.0, "rate": ym}
+            for i, nm in enumerate(names):
+                sig[i] = vals[nm]
+            uk = float(C @ xk + D @ sig) + (1.0 if which == "input" and k == 0 else 0.0)
+            if A.shape[0]:
+                xk = A @ xk + B @ sig
+            xp = Ap @ xp + Bp[:, 0] * uk
+            y[k] = yk
+        out[f"h_{which}"] = y
+    return out

@@ -76,6 +76,7 @@ class SitlOptions:
     can_drop_status_every: int = 0  #: fault injection: the plant drops every k-th Status frame
     can_wait_ms: float | None = None  #: plant's wait for the cycle's command after the MAVLink answer
     can_status_timeout_s: float | None = None  #: firmware's Status silence before its failsafe
+    can_status_off_after: int | None = None  #: fault injection: the plant sends no Status from this cycle on
     log: object = None  #: stream for progress lines (default stderr)
 
 
@@ -297,6 +298,8 @@ def can_arguments(opts: SitlOptions, spec: str, out: Path) -> tuple[list[str], l
         pl += ["--can-drop-every", str(opts.can_drop_status_every)]
     if opts.can_wait_ms is not None:
         pl += ["--can-wait-ms", repr(opts.can_wait_ms)]
+    if opts.can_status_off_after is not None:
+        pl += ["--can-status-off-after", str(opts.can_status_off_after)]
     return fw, pl
 
 
@@ -308,7 +311,8 @@ def _check_can_options(opts: SitlOptions) -> None:
     for name, k in (("--can-drop-every", opts.can_drop_every), ("--can-drop-status-every", opts.can_drop_status_every)):
         if k and not k >= 3:
             raise SitlError(f"{name} must be 0 or >= 3 (one drop per two-frame transfer), got {k}")
-    if opts.actuator_bus == "mavlink" and (opts.can_bus or opts.can_drop_every or opts.can_drop_status_every):
+    if opts.actuator_bus == "mavlink" and (opts.can_bus or opts.can_drop_every or opts.can_drop_status_every
+                                           or opts.can_status_off_after is not None):
         raise SitlError("the --can-* options need --actuator-bus can")
     if opts.can_bus is not None:
         from firmware_model.link import can_bus

@@ -78,7 +78,10 @@ def run(args) -> int:
         raise FcsitlError(f"--loss must be a percentage in [0, 100), got {args.loss}")
     if args.timeout_ms <= 0 or args.max_resends < 0 or args.dead_after < 1 or args.dead_time <= 0:
         raise FcsitlError("--timeout-ms and --dead-time must be > 0, --max-resends >= 0 and --dead-after >= 1")
-    can_cfg = can_bus.config_from_args(args)  # ValueError: a bad --can-bus spec
+    try:
+        can_cfg = can_bus.config_from_args(args)
+    except ValueError as e:  # a bad --can-bus spec or --can-status-timeout
+        raise FcsitlError(str(e)) from None
     if args.can_drop_every and not args.can_drop_every >= 3:
         raise FcsitlError(f"--can-drop-every must be 0 or >= 3, got {args.can_drop_every}")
     if args.can_wait_ms is not None and not args.can_wait_ms >= 0:

@@ -244,6 +244,11 @@ def test_injected_frame_loss_is_counted_not_fatal(tmp_path, coeffs):
     tail = p["status_sent"] - f["status_received"] - sdrop
     assert tail >= 0 and sdrop - tail <= f["status_lost"] <= sdrop
     assert f["status_timeouts"] == 0
+    for side, st in (("firmware", f), ("plant", p)):  # default .asc logs, dropped frames never logged as Rx
+        logged = list(can.LogReader(s["files"][f"{side}_can_log"]))
+        assert s["files"][f"{side}_can_log"].endswith(".asc")
+        assert len(logged) == st["frames_sent"] + st["frames_received"]
+        assert sum(m.is_rx for m in logged) == st["frames_received"]
     assert_no_orphans(s)
 
 

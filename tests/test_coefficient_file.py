@@ -120,3 +120,23 @@ def test_di_file_has_three_inputs_and_no_sos():
     c = schema.validate(d)
     assert c.input_names == ["attitude_cmd", "attitude", "rate"]
     assert d["sos"] is None and d["outer_loop"] is None
+
+
+def test_fast_pole_can_be_kept_through_tustin():
+    K = ct.ss(ct.tf([1e4], [1, 1e4]) * ct.tf([1, 1], [1, 0.1]))
+    with pytest.warns(UserWarning, match="kept 1 pole"):
+        d = discretize(K, 400, fast="keep")
+    assert d.Kd.nstates == 2 and np.max(np.abs(np.linalg.eigvals(d.Kd.A))) < 1
+    assert float(ct.dcgain(d.Kd)) == pytest.approx(float(ct.dcgain(K)), rel=1e-9)
+
+
+def test_discrete_loop_must_be_stable():
+    # at 5 Hz (Nyquist 15.7 rad/s, barely above the 11 rad/s plant) the H∞ pitch controller,
+    # its 330 rad/s pole kept through Tustin, no longer stabilizes the sampled loop: refused
+    with pytest.raises(DesignError, match="does not stabilize the nominal plant at 5 Hz"):
+        with pytest.warns(UserWarning):
+            design("hinf", "pitch", rate_hz=5, fast="keep")
+    # at 12 Hz it still does, and the file records the discrete loop's spectral radius
+    with pytest.warns(UserWarning):
+        d = design("hinf", "pitch", rate_hz=12, fast="keep")
+    assert 0 < d.figures["discrete_loop_spectral_radius"] < 1

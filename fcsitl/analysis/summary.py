@@ -29,6 +29,11 @@ def analyze_controller(
     if method == "di" or ct.ss(K).ninputs == 3:
         say(f"{axis.name}: DI attitude-loop analysis")
         res = analyze_di(axis)
+        if robust and robust_available():
+            from .robstab import robstab_di
+
+            say(f"{axis.name}: DI robust stability (exact real µ, robstab margin)")
+            res["rs"] = robstab_di(axis, K)
     else:
         say(f"{axis.name}: nominal performance and transients")
         res = analyze_rate_controller(axis, K)

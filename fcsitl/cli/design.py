@@ -48,9 +48,10 @@ def register(sub) -> None:
     p.add_argument("--prewarp", type=float, metavar="RAD_S", help="Tustin prewarp frequency [rad/s]")
     p.add_argument(
         "--fast",
-        choices=("refuse", "residualize"),
-        default="refuse",
-        help="what to do with controller poles beyond the Nyquist frequency (default: refuse)",
+        choices=("refuse", "keep", "residualize"),
+        default=None,
+        help="controller poles beyond the Nyquist frequency: refuse, keep (Tustin anyway) or "
+        "residualize (default: refuse; for mu: keep, D-K controllers carry fast poles)",
     )
     p.add_argument("--order", type=int, metavar="N", help="reduce the controller to N states (balanced truncation)")
     p.add_argument("--mu-mode", choices=("complex", "mixed"), default=None, help="mu: D step with real δ treated as complex (dkit) or mixed µ (D-G-K)")

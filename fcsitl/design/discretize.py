@@ -2,10 +2,14 @@
 
 Tustin (bilinear) with optional prewarp, after putting the controller in a well-conditioned
 (balanced) realization. A continuous pole faster than the Nyquist frequency ``π · rate`` cannot
-be carried by the runtime: :func:`discretize` refuses it (or, with ``fast="residualize"``,
-replaces those modes by their steady-state contribution, a singular-perturbation
-approximation that keeps the DC gain), and warns for poles above a quarter of Nyquist, where
-Tustin's frequency warping exceeds ~10 %.
+be carried faithfully by the runtime: :func:`discretize` refuses it by default; with
+``fast="keep"`` it discretizes anyway (Tustin maps every stable pole inside the unit circle and
+matches the response exactly at DC, warping it near Nyquist), and with ``fast="residualize"``
+it replaces those modes by their steady-state contribution (a singular-perturbation
+approximation that keeps the DC gain but can change the mid-frequency response a lot when the
+fast modes carry large residues, as D-K controllers' do). It warns for poles above a quarter of
+Nyquist, where Tustin's frequency warping exceeds ~10 %. Whatever the choice, the design
+pipeline then checks that the *discrete* loop is stable.
 """
 
 from __future__ import annotations
@@ -88,7 +92,7 @@ def discretize(
     method : {"tustin", "zoh"}
     prewarp_rad_s : float, optional
         Tustin prewarp frequency [rad/s] (must be below Nyquist).
-    fast : {"refuse", "residualize"}
+    fast : {"refuse", "keep", "residualize"}
         What to do with poles above the Nyquist frequency.
 
     Raises
@@ -108,19 +112,27 @@ def discretize(
     if Kc.nstates:
         poles = np.linalg.eigvals(Kc.A)
         fastest = float(np.max(np.abs(poles)))
-        if fastest > nyq:
+        if fast not in ("refuse", "keep", "residualize"):
+            raise DesignError(f"fast must be 'refuse', 'keep' or 'residualize', got {fast!r}")
+        if fastest > nyq and fast == "keep":
+            n_fast = int(np.sum(np.abs(poles) > nyq))
+            msgs.append(
+                f"kept {n_fast} pole(s) beyond the Nyquist frequency {nyq:.4g} rad/s (fastest {fastest:.4g} rad/s): "
+                "Tustin warps their frequencies; the response below ~Nyquist/4 is kept"
+            )
+        elif fastest > nyq:
             if fast == "refuse":
                 raise DesignError(
                     f"controller pole at {fastest:.4g} rad/s is beyond the Nyquist frequency {nyq:.4g} rad/s "
                     f"of a {rate_hz:g} Hz loop: raise --rate, reduce the controller order, or pass "
-                    "fast='residualize' (--fast residualize) to replace the fast modes by their DC gain"
+                    "--fast keep (Tustin anyway) or --fast residualize (replace the fast modes by their DC gain)"
                 )
             Kr, nres = split_fast(Kc, nyq / 4)
             Kc, realization = well_conditioned(Kr)
             msgs.append(f"residualized {nres} mode(s) faster than {nyq / 4:.4g} rad/s (Nyquist/4)")
             poles = np.linalg.eigvals(Kc.A) if Kc.nstates else np.zeros(0)
             fastest = float(np.max(np.abs(poles))) if poles.size else 0.0
-        if fastest > nyq / 4:
+        if nyq / 4 < fastest <= nyq:
             msgs.append(
                 f"controller pole at {fastest:.4g} rad/s is above Nyquist/4 ({nyq / 4:.4g} rad/s): "
                 "Tustin warps it by more than 10 %"

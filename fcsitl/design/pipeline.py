@@ -52,7 +52,7 @@ def design(
     gamma: float | None = None,
     factor: float = 1.1,
     prewarp_rad_s: float | None = None,
-    fast: str = "refuse",
+    fast: str | None = None,
     order: int | None = None,
     mu_options: dict | None = None,
     progress: Callable[[str], None] | None = None,
@@ -73,6 +73,11 @@ def design(
         LSDP: γ = factor · γmin (MATLAB ncfsyn's default 1.1).
     order : int, optional
         Reduce the controller to this order by balanced truncation before discretizing.
+    fast : {"refuse", "keep", "residualize"}, optional
+        Controller poles beyond the loop's Nyquist frequency: refuse (default for H∞, LSDP,
+        DI), keep them through Tustin (default for µ, whose D-K controllers carry fast poles
+        from the D-scale fits), or residualize them. The discrete loop with the nominal plant
+        (zero-order hold at the loop rate) must be stable in every case.
     """
     if method not in METHODS:
         raise DesignError(f"unknown method {method!r}; choose one of {', '.join(METHODS)}")
@@ -123,8 +128,20 @@ def design(
 
         K = reduce_controller(K, order)
         design_inputs["order"] = order
-    figures["order"] = int(K.nstates)
+    if fast is None:
+        fast = "keep" if method == "mu" else "refuse"
+    figures["order_synthesized"] = int(K.nstates)
     disc = discretize(K, rate, prewarp_rad_s=prewarp_rad_s, fast=fast)
+    figures["order"] = int(disc.Kc.nstates)
+    K = disc.Kc
+    if method != "di":
+        rho = discrete_loop_radius(nominal_plant(ax), disc.Kd)
+        figures["discrete_loop_spectral_radius"] = rho
+        if rho >= 1.0:
+            raise DesignError(
+                f"the discretized {method} controller does not stabilize the nominal plant at {rate:g} Hz "
+                f"(closed-loop spectral radius {rho:.6f}); raise --rate or try another --fast choice"
+            )
     doc = build_document(
         airframe=af,
         axis=ax,
@@ -136,6 +153,14 @@ def design(
         airframe_text=_safe_text(af),
     )
     return DesignOutcome(method=method, axis=axis, K=K, doc=doc, figures=figures, details=details)
+
+
+def discrete_loop_radius(G: ct.StateSpace, Kd: ct.StateSpace) -> float:
+    """Spectral radius of the loop of a discrete error-feedback controller around ``G``
+    sampled with a zero-order hold at the controller's period (< 1: stable)."""
+    Gd = ct.sample_system(ct.ss(G), Kd.dt, method="zoh")
+    cl = ct.feedback(Gd * Kd, 1)
+    return float(np.max(np.abs(cl.poles()))) if cl.nstates else 0.0
 
 
 def _safe_text(af: Airframe) -> str | None:

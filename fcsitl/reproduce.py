@@ -47,6 +47,26 @@ NOTES = {
         "For pitch, wn −30 % with ζ −25 % is unstable with the thesis's own controller (closed-loop pole "
         "0.26 ± 7.95j rad/s): wn −30 % means m = 1/wn² +104 %, far outside the ±30 % box the µ analysis covers."
     ),
+    "grid_rs": (
+        "Real µ peaks in cusps. For the H∞ pitch loop the exact RS µ is 0.745 at 9.0418 rad/s but below the "
+        "thesis's 0.6586 outside 8.72…9.13 rad/s, so a frequency grid that misses this 0.4 rad/s window reads "
+        "anything from 0.58 to 0.74 (tests/test_mu_analysis.py); RP is affected the same way, less. We report "
+        "the refined peak; the destabilizing δ is verified by the closed-loop poles (a pole on jω at the peak "
+        "frequency; 0.999·δ stable, 1.001·δ unstable), so the thesis's RS margins are optimistic."
+    ),
+    "lsdp_rs": (
+        "Our LSDP loops' exact RS µ peaks above 100 rad/s (pitch 0.340 at 131 rad/s, roll 0.334 at 201 rad/s); "
+        "on a 0.1…100 rad/s grid the same curves read 0.142 / 0.106. Neither reproduces the thesis's 0.2201 / "
+        "0.1509, although our LSDP controllers equal its printed Kfinal: its LSDP µ numbers cannot be matched "
+        "from what it prints."
+    ),
+    "mu_synthesis": (
+        "D-K (complex µ in the D step, like dkit). Pitch iteration 1 matches Table 7 (γ 61.48 vs 61.819, µ 12.69 vs "
+        "12.638); roll's first γ is 83.9 vs Table 8's 64.57, and our Riccati test confirms that no controller reaches "
+        "64.57 on the printed Proll, so the thesis's roll D-K ran on another plant. Roll reaches RP µ 0.995 < 1. "
+        "Pitch stalls at RP µ ≈ 1.01 — the µ curve is flat at that level from 1e-3 to 1e3 rad/s — across every "
+        "D-fit order (up to 4 per block), grid and mode we tried; the thesis's 0.975 is not reached (docs/mu.md §8)."
+    ),
     "lsdp_np": (
         "The LSDP loop is judged in the thesis against W1, not Wp; W1 has no integrator, so |Wp S| is large at "
         "low frequency (Wp(0) = 2850) and ‖[Wp S; Wu K S]‖∞ > 1 for LSDP."
@@ -159,13 +179,27 @@ def _rows_for(method, axis, out, res) -> list[dict]:
         rows[-1]["tolerance"] = 0.05
         rows[-1]["detail"] = errs
     if "rs" in res:
-        rows.append(_row(method, axis, "RS µ peak", res["rs"].get("upper"), ref_key="rs_mu"))
-        if "margin" in res["rs"]:
-            rows.append(_row(method, axis, "RS margin (robstab)", res["rs"]["margin"], note="1/µ_exact; the box scaling at which the loop goes unstable"))
+        rs = res["rs"]
+        key = {"hinf": "grid_rs", "lsdp": "lsdp_rs", "mu": "mu_synthesis"}.get(method)
+        rows.append(_row(method, axis, "RS µ peak", rs.get("upper"), ref_key="rs_mu", note=key))
+        rows[-1]["evidence"] = _rs_evidence(rs)
+        if "margin" in rs:
+            rows.append(_row(method, axis, "RS margin (robstab) = 1/µ", rs["margin"], note="the scaling of the δ box at which the loop first goes unstable"))
     if "rp" in res:
-        rows.append(_row(method, axis, "RP µ peak", res["rp"].get("upper"), ref_key="rp_mu"))
+        rp = res["rp"]
+        ev = (
+            f"bounds [{_fmt(rp.get('lower'))}, {_fmt(rp.get('upper'))}] at {_fmt(rp.get('peak_frequency_rad_s'))} rad/s "
+            f"(peak refined to 1e-5 in ω; gap {_fmt(rp.get('gap'))})"
+        )
+        key = {"hinf": "grid_rs", "mu": "mu_synthesis"}.get(method)
+        rows.append(_row(method, axis, "RP µ peak", rp.get("upper"), ref_key="rp_mu", note=key))
+        rows[-1]["evidence"] = ev
     if method == "mu":
         rows.append(_row(method, axis, "controller order", f.get("order"), ref_key="order"))
+        if "rp" in res:
+            ok = bool(res["rp"]["upper"] < 1.0)
+            rows.append(_row(method, axis, "robust performance achieved (RP µ upper bound < 1)", ok, thesis=True, note=None if ok else "mu_synthesis"))
+            rows[-1]["status"] = "match" if ok else "differs"
     if res["kind"] == "di":
         rows.append(_row(method, axis, "attitude settling (2 %) [s]", res["step"]["settling_time_s"], ref_key="settling_time_s"))
         rows.append(_row(method, axis, "attitude overshoot [%]", res["step"]["overshoot_pct"], ref_key="overshoot_pct"))
@@ -182,6 +216,17 @@ def _rows_for(method, axis, out, res) -> list[dict]:
         rows[-1]["status"] = "match" if fam["all_stable"] else "differs"
         rows.append(_row(method, axis, "0.1 disturbance recovery (2 %) [s]", res["disturbance"]["recovery_time_s"], thesis=1.0 if method == "hinf" else None, source="3.10.3 (within 1 s)" if method == "hinf" else None))
     return rows
+
+
+def _rs_evidence(rs: dict) -> str:
+    pc = rs.get("poles_check") or rs.get("plant_poles_check") or {}
+    wd = rs.get("worst_delta")
+    delta = "[" + ", ".join(f"{d:+.4f}" for d in wd) + "]" if wd else "—"
+    pole = pc.get("pole")
+    pole_s = f"; closed-loop pole {pole[0]:+.1e} {pole[1]:+.4f}j rad/s" if pole else ""
+    return (
+        f"exact real µ at {_fmt(rs.get('peak_frequency_rad_s'))} rad/s; destabilizing (δm, δc, δk) = {delta}{pole_s}"
+    )
 
 
 def _fmt(x):
@@ -210,6 +255,8 @@ def markdown(rep: dict, command: str = "fcsitl reproduce") -> str:
     for r in rep["rows"]:
         note = r.get("note")
         note_ref = f"[{note}](#{note})" if note in rep["notes"] else (note or "")
+        if r.get("evidence"):
+            note_ref = f"{note_ref} {r['evidence']}".strip()
         lines.append(
             f"| {r['method']} | {r['axis']} | {r['quantity']} | {_fmt(r['thesis'])} | {_fmt(r['ours'])} | "
             f"{_fmt(r['rel_diff'])} | {_fmt(r['tolerance'])} | {r['status']} | {r.get('source') or ''} | {note_ref} |"
@@ -217,6 +264,18 @@ def markdown(rep: dict, command: str = "fcsitl reproduce") -> str:
     lines += ["", "## Notes", ""]
     for k, v in rep["notes"].items():
         lines += [f"### {k}", "", v, ""]
+    mu = {k: v for k, v in rep["results"].items() if k[0] == "mu"}
+    if mu:
+        from .design.musyn import format_iterations
+
+        lines += ["## µ-synthesis iterations (thesis Tables 7/8)", ""]
+        thesis_tables = {
+            "pitch": "order 4, 6, 22, 22; D-scale order 0, 2, 18, 18; γ 61.819, 1.845, 1.144, 0.987; peak µ 12.638, 1.647, 1.143, 0.975",
+            "roll": "order 4, 6, 22, 22; D-scale order 0, 2, 18, 18; γ 64.57, 1.798, 1.1388, 0.925; peak µ 13.34, 1.567, 1.079, 0.966",
+        }
+        for (_, axis), r in mu.items():
+            its = r["outcome"].details.get("iterations", [])
+            lines += [f"### {axis}", "", "```", format_iterations(its), "```", "", f"Thesis: {thesis_tables[axis]}.", ""]
     detail = [r for r in rep["rows"] if r.get("detail")]
     if detail:
         lines += ["## Controller coefficients", ""]

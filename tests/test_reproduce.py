@@ -1,0 +1,48 @@
+"""`fcsitl reproduce`: every thesis number has a row, and every difference is explained."""
+
+import pytest
+
+from fcsitl.reproduce import NOTES, markdown, reproduce
+
+
+@pytest.fixture(scope="module")
+def rep():
+    return reproduce(methods=("hinf", "lsdp", "di"), robust=True)
+
+
+def _row(rep, method, axis, quantity):
+    rows = [r for r in rep["rows"] if (r["method"], r["axis"], r["quantity"]) == (method, axis, quantity)]
+    assert len(rows) == 1, (method, axis, quantity)
+    return rows[0]
+
+
+@pytest.mark.parametrize("axis", ["pitch", "roll"])
+def test_numbers_within_tolerance_match(rep, axis):
+    assert _row(rep, "hinf", axis, "NP peak")["status"] == "match"
+    assert _row(rep, "lsdp", axis, "emax")["status"] == "match"
+    assert _row(rep, "di", axis, "attitude settling (2 %) [s]")["status"] == "match"
+    assert _row(rep, "di", axis, "attitude overshoot [%]")["status"] == "match"
+    for m in ("hinf", "lsdp"):
+        coeff = [r for r in rep["rows"] if r["method"] == m and r["axis"] == axis and r["quantity"].startswith("controller coefficients")]
+        assert coeff and coeff[0]["status"] == "match"
+
+
+def test_every_difference_is_explained(rep):
+    differs = [r for r in rep["rows"] if r["status"] == "differs"]
+    assert differs, "the table is expected to show the thesis's known differences (RS µ, H∞ family)"
+    for r in differs:
+        assert r["note"] in NOTES, r
+
+
+def test_rs_rows_carry_evidence(rep):
+    r = _row(rep, "hinf", "pitch", "RS µ peak")
+    # thesis 0.6586; ours is the exact (refined) peak, higher, with its destabilizing δ and pole
+    assert r["thesis"] == 0.6586 and r["ours"] > r["thesis"]
+    assert "destabilizing" in r["evidence"] and "closed-loop pole" in r["evidence"]
+
+
+def test_markdown_has_every_row_and_note(rep):
+    md = markdown(rep)
+    assert md.count("\n| hinf |") + md.count("\n| lsdp |") + md.count("\n| di |") == len(rep["rows"])
+    for key in NOTES:
+        assert f"### {key}" in md

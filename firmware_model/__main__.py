@@ -8,7 +8,7 @@ import sys
 
 from .control.chain import MODE_ATTITUDE, MODE_RATE
 from .control.setpoint import SCENARIOS
-from .link import can_bus, contract
+from .link import contract
 
 EXIT_OK = 0
 EXIT_INTERNAL = 1
@@ -26,7 +26,15 @@ def _addr(default_port: int):
     return parse
 
 
-def build_parser() -> argparse.ArgumentParser:
+def wants_can_options(argv) -> bool:
+    """Whether the command line mentions the CAN actuator bus (or asks for help).
+
+    Only then are the CAN options added and python-can imported: importing it makes the
+    MAVLink-only path measurably slower (docs/can.md), and MAVLink needs none of it."""
+    return any(a.startswith(("--can", "--actuator-bus")) or a in ("-h", "--help") for a in argv)
+
+
+def build_parser(can_options: bool = True) -> argparse.ArgumentParser:
     p = argparse.ArgumentParser(
         prog="python -m firmware_model",
         description="Fixed-rate autopilot runtime: loads coefficient files, speaks MAVLink (docs/firmware.md).",
@@ -55,6 +63,10 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--log", default="-", metavar="PATH|-", help="event log file (default stdout)")
     p.add_argument("--duration", type=float, default=None, metavar="SECONDS",
                    help="stop cleanly after this many wall-clock seconds")
+    if not can_options:
+        return p
+    from .link import can_bus
+
     can_bus.add_cli_arguments(p)
     p.add_argument("--can-drop-every", type=int, default=0, metavar="K",
                    help="fault injection: drop every K-th CAN frame the firmware sends (K >= 3; default 0: never)")
@@ -62,13 +74,18 @@ def build_parser() -> argparse.ArgumentParser:
 
 
 def main(argv=None) -> int:
-    args = build_parser().parse_args(argv)
+    argv = sys.argv[1:] if argv is None else list(argv)
+    args = build_parser(wants_can_options(argv)).parse_args(argv)
     from .runtime import Config, Firmware, FirmwareError
 
     files = [f for item in args.coeffs for f in item.split(",") if f.strip()]
+    can_cfg = None
     try:
-        can_cfg = can_bus.config_from_args(args)
-        if args.can_drop_every and not args.can_drop_every >= 3:
+        if getattr(args, "actuator_bus", "mavlink") == "can":
+            from .link import can_bus
+
+            can_cfg = can_bus.config_from_args(args)
+        if getattr(args, "can_drop_every", 0) and not args.can_drop_every >= 3:
             raise ValueError(f"--can-drop-every must be 0 or >= 3 (one drop per two-frame transfer), "
                              f"got {args.can_drop_every}")
     except ValueError as e:
@@ -105,8 +122,8 @@ def main(argv=None) -> int:
         duration_s=args.duration,
         anti_windup=not args.no_anti_windup,
         can_bus=can_cfg,
-        can_log=args.can_log,
-        can_status_timeout_s=args.can_status_timeout,
+        can_log=args.can_log if can_cfg is not None else None,
+        can_status_timeout_s=args.can_status_timeout if can_cfg is not None else 0.1,
         can_drop_every=args.can_drop_every if can_cfg is not None else 0,
     )
     fw = None

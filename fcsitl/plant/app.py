@@ -8,7 +8,7 @@ import os
 import signal
 import sys
 
-from firmware_model.link import can_bus, contract
+from firmware_model.link import contract
 
 from ..errors import FcsitlError
 
@@ -20,7 +20,13 @@ time). Prints 'READY sim=HOST:PORT' when bound and 'DONE exit=N ...' when the fl
 writes plant.csv, plant_stats.json and hil.tlog into --out."""
 
 
-def add_arguments(p: argparse.ArgumentParser) -> None:
+def wants_can_options(argv) -> bool:
+    """Whether the command line mentions the CAN actuator bus (or asks for help): only then are
+    the CAN options added and python-can imported (it slows the MAVLink-only plant, docs/can.md)."""
+    return any(a.startswith(("--can", "--actuator-bus")) or a in ("-h", "--help") for a in argv)
+
+
+def add_arguments(p: argparse.ArgumentParser, can_options: bool = True) -> None:
     p.add_argument("--firmware", default=f"{contract.HOST}:{contract.HIL_PORT}", metavar="HOST:PORT",
                    help="the firmware's HIL address (default %(default)s)")
     p.add_argument("--bind", default=f"{contract.HOST}:0", metavar="HOST:PORT",
@@ -49,6 +55,10 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument("--out", default=None, metavar="DIR", help="write plant.csv, plant_stats.json, hil.tlog here")
     p.add_argument("--progress", action="store_true", help="progress lines on stderr")
     p.add_argument("--json", action="store_true", help="print the link statistics as JSON on stdout at the end")
+    if not can_options:
+        return
+    from firmware_model.link import can_bus
+
     can_bus.add_cli_arguments(p)  # --can-log default: OUT/plant_can.asc
     p.add_argument("--can-wait-ms", type=float, default=None, metavar="MS",
                    help="lockstep: wall-clock wait for the cycle's ArrayCommand after the MAVLink answer "
@@ -78,13 +88,17 @@ def run(args) -> int:
         raise FcsitlError(f"--loss must be a percentage in [0, 100), got {args.loss}")
     if args.timeout_ms <= 0 or args.max_resends < 0 or args.dead_after < 1 or args.dead_time <= 0:
         raise FcsitlError("--timeout-ms and --dead-time must be > 0, --max-resends >= 0 and --dead-after >= 1")
-    try:
-        can_cfg = can_bus.config_from_args(args)
-    except ValueError as e:  # a bad --can-bus spec or --can-status-timeout
-        raise FcsitlError(str(e)) from None
-    if args.can_drop_every and not args.can_drop_every >= 3:
-        raise FcsitlError(f"--can-drop-every must be 0 or >= 3, got {args.can_drop_every}")
-    if args.can_wait_ms is not None and not args.can_wait_ms >= 0:
+    can_cfg = None
+    if getattr(args, "actuator_bus", "mavlink") == "can":
+        from firmware_model.link import can_bus
+
+        try:
+            can_cfg = can_bus.config_from_args(args)
+        except ValueError as e:  # a bad --can-bus spec or --can-status-timeout
+            raise FcsitlError(str(e)) from None
+        if args.can_drop_every and not args.can_drop_every >= 3:
+            raise FcsitlError(f"--can-drop-every must be 0 or >= 3, got {args.can_drop_every}")
+    if getattr(args, "can_wait_ms", None) is not None and not args.can_wait_ms >= 0:
         raise FcsitlError(f"--can-wait-ms must be >= 0, got {args.can_wait_ms}")
     af = load_airframe(args.airframe)
     scn = load_scenario(args.scenario)
@@ -167,6 +181,8 @@ def _open_servos(args, can_cfg, out, lockstep: bool):
     """The plant's servos on the CAN actuator bus (docs/can.md); FcsitlError if it cannot open."""
     import can
 
+    from firmware_model.link import can_bus
+
     from . import can_servo
 
     log = args.can_log or (os.path.join(out, "plant_can.asc") if out else None)
@@ -190,8 +206,9 @@ def _open_servos(args, can_cfg, out, lockstep: bool):
 
 
 def main(argv=None) -> int:
+    argv = sys.argv[1:] if argv is None else list(argv)
     p = argparse.ArgumentParser(prog="python -m fcsitl.plant", description=DESCRIPTION)
-    add_arguments(p)
+    add_arguments(p, can_options=wants_can_options(argv))
     args = p.parse_args(argv)
     try:
         return run(args)

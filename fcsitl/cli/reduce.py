@@ -65,11 +65,8 @@ def run(args) -> int:
     c, af, axis, K, Kr, rep = reduce_file(args.file, args.order, args.airframe)
     written = None
     if args.output:
-        from ..airframe import airframe_text
-        from ..design.coefffile import build_document
-        from ..design.discretize import discretize
+        from ..design.pipeline import to_document
 
-        disc = discretize(Kr, c.sample_rate_hz, prewarp_rad_s=(c.doc.get("discrete") or {}).get("prewarp_rad_s"))
         design = dict(c.doc.get("design") or {})
         design["reduction"] = {
             "from_file": str(args.file),
@@ -81,13 +78,18 @@ def run(args) -> int:
             "rs_mu": rep["reduced"]["rs_mu"],
             "rp_mu": rep["reduced"]["rp_mu"],
         }
-        src = af.source.removeprefix("shipped:") if af.source else None
-        try:
-            text = airframe_text(src) if src else None
-        except OSError:
-            text = None
-        doc = build_document(airframe=af, axis=axis, method=c.method, disc=disc, design=design,
-                             design_inputs={"reduced_from": str(args.file), "order": args.order}, airframe_text=text)
+        design.pop("order", None)
+        design["order_synthesized"] = rep["original"]["order"]
+        doc = to_document(
+            c.method,
+            axis,
+            Kr,
+            airframe=af,
+            rate_hz=c.sample_rate_hz,
+            prewarp_rad_s=(c.doc.get("discrete") or {}).get("prewarp_rad_s"),
+            figures=design,
+            design_inputs={"reduced_from": str(args.file), "order": args.order},
+        ).doc
         written = str(schema.dump(doc, Path(args.output)))
     if args.json:
         print_json({"file": args.file, "axis": axis.name, "output": written, **rep})

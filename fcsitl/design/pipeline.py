@@ -122,37 +122,76 @@ def design(
         figures.update({k: v for k, v in info.items() if isinstance(v, (int, float, str))})
         details["iterations"] = info.get("iterations", [])
         design_inputs.update(mu_options=opts)
+    return to_document(
+        method,
+        ax,
+        K,
+        airframe=af,
+        rate_hz=rate,
+        inputs=inputs,
+        order=order,
+        fast=fast,
+        prewarp_rad_s=prewarp_rad_s,
+        figures=figures,
+        details=details,
+        design_inputs=design_inputs,
+    )
+
+
+def to_document(
+    method: str,
+    ax,
+    K: ct.StateSpace,
+    *,
+    airframe: Airframe,
+    rate_hz: float,
+    inputs=RATE_INPUTS,
+    order: int | None = None,
+    fast: str | None = None,
+    prewarp_rad_s: float | None = None,
+    figures: dict | None = None,
+    details: dict | None = None,
+    design_inputs: dict | None = None,
+) -> DesignOutcome:
+    """A continuous controller of one axis → (optionally reduced) discretized, checked document.
+
+    The one path from a controller to a coefficient document, for :func:`design` and for
+    ``fcsitl reduce``: balanced truncation to ``order`` (refused when the reduced loop is
+    unstable), discretization (``fast`` default: keep for µ, refuse otherwise), the check that
+    the sampled loop around the nominal plant is stable (rate controllers), and the document.
+    """
+    figures = dict(figures or {})
+    design_inputs = dict(design_inputs or {})
     K = ct.ss(K)
     if order is not None:
         from .reduce import reduce_controller
 
-        K = reduce_controller(K, order)
+        K = reduce_controller(K, order, axis=ax)
         design_inputs["order"] = order
     if fast is None:
         fast = "keep" if method == "mu" else "refuse"
-    figures["order_synthesized"] = int(K.nstates)
-    disc = discretize(K, rate, prewarp_rad_s=prewarp_rad_s, fast=fast)
+    figures.setdefault("order_synthesized", int(K.nstates))
+    disc = discretize(K, rate_hz, prewarp_rad_s=prewarp_rad_s, fast=fast)
     figures["order"] = int(disc.Kc.nstates)
-    K = disc.Kc
-    if method != "di":
+    if len(inputs) == 1:
         rho = discrete_loop_radius(nominal_plant(ax), disc.Kd)
         figures["discrete_loop_spectral_radius"] = rho
         if rho >= 1.0:
             raise DesignError(
-                f"the discretized {method} controller does not stabilize the nominal plant at {rate:g} Hz "
+                f"the discretized {method} controller does not stabilize the nominal plant at {rate_hz:g} Hz "
                 f"(closed-loop spectral radius {rho:.6f}); raise --rate or try another --fast choice"
             )
     doc = build_document(
-        airframe=af,
+        airframe=airframe,
         axis=ax,
         method=method,
         disc=disc,
         inputs=inputs,
         design=_jsonable(figures),
         design_inputs=_jsonable(design_inputs),
-        airframe_text=_safe_text(af),
+        airframe_text=_safe_text(airframe),
     )
-    return DesignOutcome(method=method, axis=axis, K=K, doc=doc, figures=figures, details=details)
+    return DesignOutcome(method=method, axis=ax.name, K=disc.Kc, doc=doc, figures=figures, details=dict(details or {}))
 
 
 def discrete_loop_radius(G: ct.StateSpace, Kd: ct.StateSpace) -> float:

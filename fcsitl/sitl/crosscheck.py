@@ -17,6 +17,27 @@ from ..models.uncertain import nominal_plant, perturbed_plant, plant_from_percen
 RATE_INPUTS = ("rate_error", "rate_cmd", "rate")
 
 
+
+def _rate_inputs(coeffs) -> list[str]:
+    names = coeffs.input_names
+    bad = [n for n in names if n not in RATE_INPUTS]
+    if bad:
+        raise ValueError(f"cross-check handles rate-loop controllers only; inputs {bad} need attitude")
+    return names
+
+
+def _sampled_plant(coeffs, axis, perturbation):
+    """(A, B, c) of the axis's (perturbed) plant sampled with a zero-order hold at the loop period."""
+    if perturbation is not None and perturbation.delta is not None:
+        G = perturbed_plant(axis, perturbation.delta)
+    elif perturbation is not None and (perturbation.wn_pct or perturbation.zeta_pct):
+        G = plant_from_percent(axis, perturbation.wn_pct, perturbation.zeta_pct)
+    else:
+        G = nominal_plant(axis)
+    Gd = ct.sample_system(G, coeffs.dt, method="zoh")
+    Ap, Bp, Cp = (np.asarray(M, float) for M in (Gd.A, Gd.B, Gd.C))
+    return Ap, Bp, Cp[0]
+
 def linear_rate_response(coeffs, axis, r: np.ndarray, d: np.ndarray | None = None, perturbation=None) -> dict:
     """Simulate the discrete rate loop of one axis.
 
@@ -36,19 +57,8 @@ def linear_rate_response(coeffs, axis, r: np.ndarray, d: np.ndarray | None = Non
     -------
     dict with arrays ``y`` (body rate, rad/s) and ``u`` (command, unsaturated, normalized).
     """
-    names = coeffs.input_names
-    bad = [n for n in names if n not in RATE_INPUTS]
-    if bad:
-        raise ValueError(f"cross-check handles rate-loop controllers only; inputs {bad} need attitude")
-    if perturbation is not None and perturbation.delta is not None:
-        G = perturbed_plant(axis, perturbation.delta)
-    elif perturbation is not None and (perturbation.wn_pct or perturbation.zeta_pct):
-        G = plant_from_percent(axis, perturbation.wn_pct, perturbation.zeta_pct)
-    else:
-        G = nominal_plant(axis)
-    Gd = ct.sample_system(G, coeffs.dt, method="zoh")
-    Ap, Bp, Cp = (np.asarray(M, float) for M in (Gd.A, Gd.B, Gd.C))
-    Cp = Cp[0]
+    names = _rate_inputs(coeffs)
+    Ap, Bp, Cp = _sampled_plant(coeffs, axis, perturbation)
     A, B = coeffs.A, coeffs.B
     C, D = coeffs.C.reshape(-1), coeffs.D.reshape(-1)
     n = len(r)
@@ -82,19 +92,8 @@ def closed_loop_impulses(coeffs, axis, n: int, perturbation=None) -> dict:
     two flights whose applied commands differ by ``e_k`` is ``sum_j h_input[j] e_{n-j}``, so
     ``sum_j |h_input[j]| |e|_max`` bounds it (linear loop: no saturation).
     """
-    names = coeffs.input_names
-    bad = [nm for nm in names if nm not in RATE_INPUTS]
-    if bad:
-        raise ValueError(f"rate-loop controllers only; inputs {bad} need attitude")
-    if perturbation is not None and perturbation.delta is not None:
-        G = perturbed_plant(axis, perturbation.delta)
-    elif perturbation is not None and (perturbation.wn_pct or perturbation.zeta_pct):
-        G = plant_from_percent(axis, perturbation.wn_pct, perturbation.zeta_pct)
-    else:
-        G = nominal_plant(axis)
-    Gd = ct.sample_system(G, coeffs.dt, method="zoh")
-    Ap, Bp, Cp = (np.asarray(M, float) for M in (Gd.A, Gd.B, Gd.C))
-    Cp = Cp[0]
+    names = _rate_inputs(coeffs)
+    Ap, Bp, Cp = _sampled_plant(coeffs, axis, perturbation)
     A, B = coeffs.A, coeffs.B
     C, D = coeffs.C.reshape(-1), coeffs.D.reshape(-1)
     out = {}

@@ -17,7 +17,6 @@ from ..models.uncertain import nominal_plant, perturbed_plant, plant_from_percen
 RATE_INPUTS = ("rate_error", "rate_cmd", "rate")
 
 
-
 def _rate_inputs(coeffs) -> list[str]:
     names = coeffs.input_names
     bad = [n for n in names if n not in RATE_INPUTS]
@@ -37,6 +36,7 @@ def _sampled_plant(coeffs, axis, perturbation):
     Gd = ct.sample_system(G, coeffs.dt, method="zoh")
     Ap, Bp, Cp = (np.asarray(M, float) for M in (Gd.A, Gd.B, Gd.C))
     return Ap, Bp, Cp[0]
+
 
 def linear_rate_response(coeffs, axis, r: np.ndarray, d: np.ndarray | None = None, perturbation=None) -> dict:
     """Simulate the discrete rate loop of one axis.

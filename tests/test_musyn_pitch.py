@@ -1,23 +1,29 @@
-"""D-K iteration on the pitch axis: what we reach, and the open gap to the thesis (docs/mu.md)."""
+"""D-K iteration on the pitch axis: what D-K alone reaches (1.0101), and the µ-K polish that takes
+the pitch loop below RP µ = 1 (docs/mu.md §6, §8)."""
 
+import control as ct
+import numpy as np
 import pytest
 
 from fcsitl.airframe import load_airframe
+from fcsitl.analysis.mu import RP_BLOCKS
 from fcsitl.analysis.robust import robust_analysis
-from fcsitl.design.musyn import dk_iteration
+from fcsitl.design.musyn import _canon, _closed_loop_abcd, dk_iteration, mu_k_polish
+from fcsitl.errors import FcsitlError
 from fcsitl.models.generalized import generalized_plant
+
+P = generalized_plant(load_airframe().axis("pitch"))
 
 
 @pytest.fixture(scope="module")
 def pitch():
-    P = generalized_plant(load_airframe().axis("pitch"))
-    K, info = dk_iteration(P)
-    return K, info, robust_analysis("pitch", K)
+    K, info = dk_iteration(P, polish=True)
+    return K, info, robust_analysis("pitch", info["dk_controller"]), robust_analysis("pitch", K)
 
 
 def test_pitch_first_iteration_matches_thesis(pitch):
     # thesis Table 7 iteration 1: γ 61.819, peak µ 12.638 (controller order 4); tolerance 1 %
-    _, info, _ = pitch
+    _, info, _, _ = pitch
     it1 = info["iterations"][0]
     assert it1["controller_order"] == 4
     assert it1["gamma"] == pytest.approx(61.819, rel=0.01)
@@ -25,14 +31,45 @@ def test_pitch_first_iteration_matches_thesis(pitch):
 
 
 def test_pitch_dk_value_we_reach(pitch):
-    # thesis: 0.975 (complex µ on dkit's grid). We reach 1.0101 refined mixed µ (docs/mu.md: the
-    # µ curve is equalized at ~1.01 from 1e-3 to 1e3 rad/s over every setting we tried).
-    _, _, r = pitch
+    # D-K alone (complex-µ D step): 1.0101 refined mixed µ; the complex µ curve is equalized at
+    # ~1.01 from 1e-3 to 1e3 rad/s while the real-δ µ has slack at 4-40 rad/s (docs/mu.md §8)
+    _, _, r, _ = pitch
     assert r["rp"]["upper"] == pytest.approx(1.0101, abs=0.005)
-    assert r["rp"]["gap"] < 1e-4  # measured 1.9e-5 (the peak lower bound comes from a grid point 3e-3 rad/s)
+    assert r["rp"]["gap"] < 1e-4  # measured 1.4e-5 (the peak lower bound comes from a grid point 3e-3 rad/s)
 
 
-@pytest.mark.xfail(strict=True, reason="open: pitch D-K stalls at RP µ ≈ 1.010 (thesis 0.975); see docs/mu.md")
 def test_pitch_dk_reaches_robust_performance(pitch):
-    _, _, r = pitch
+    # with the µ-K polish (dk_iteration(..., polish=True)): measured RP µ 0.9752-0.9766 at order 6
+    # (thesis 0.975), upper = lower to ~1e-13, within the 60 s budget
+    K, info, r_dk, r = pitch
     assert r["rp"]["upper"] < 1.0
+    assert r["rp"]["gap"] < 1e-4
+    assert r["rp"]["upper"] < r_dk["rp"]["upper"]
+    assert r["np_peak"]["peak"] < 1.0 and r["rs"]["upper"] < 1.0
+    pol = info["polish"]
+    assert pol["accepted"] and K.nstates == pol["order"] == 6
+    # the judge's refined mixed-µ peak is the same quantity robust_analysis reports
+    assert pol["mixed_peak_after"] == pytest.approx(r["rp"]["upper"], rel=1e-3)
+    assert pol["objective"] <= r["rp"]["upper"] * (1 + 1e-6)  # sampled δ give a lower bound
+    assert info["seconds"] < 60.0
+
+
+def test_closed_loop_and_canonical_form():
+    num, den = np.array([2.0, 30.0, 100.0]), np.array([1.0, 40.0, 300.0, 10.0])
+    K = ct.ss(*_canon(num, den))
+    w = np.array([0.1, 3.0, 50.0])
+    np.testing.assert_allclose(ct.frequency_response(K, w).complex.ravel(),
+                               (np.polyval(num, 1j * w) / np.polyval(den, 1j * w)), rtol=1e-10)
+    A, B, C, D = _closed_loop_abcd(tuple(np.asarray(X, float) for X in (P.A, P.B, P.C, P.D)),
+                                   tuple(np.asarray(X, float) for X in (K.A, K.B, K.C, K.D)), 1, 1)
+    ref = P.lft(K)
+    np.testing.assert_allclose(ct.frequency_response(ct.ss(A, B, C, D), w).complex,
+                               ct.frequency_response(ref, w).complex, rtol=1e-8, atol=1e-10)
+
+
+def test_polish_refuses_unsupported_structures():
+    K = ct.ss(*_canon(np.array([10.0]), np.array([1.0, 0.01])))
+    with pytest.raises(FcsitlError, match="real scalars"):
+        mu_k_polish(P, K, blocks=[[1, 0], [1, 0], [1, 0], [1, 2]])
+    with pytest.raises(FcsitlError, match="SISO"):
+        mu_k_polish(P, K, nmeas=2, blocks=RP_BLOCKS)

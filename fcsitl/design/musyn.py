@@ -18,10 +18,18 @@ upper bound (the real blocks' G scalings are computed but not fitted — the K s
 and reports the mixed µ as the peak. In both modes the info also holds the mixed-µ peak.
 
 The thesis's block structure (real δm, δc, δk and the 1×2 full performance block) is the default.
+
+``polish=True`` adds a **µ-K polish** after the iterations (:func:`mu_k_polish`): the best D-K
+controller, reduced to a low order, has its transfer-function coefficients optimized locally on
+the real-parameter RP level sampled over the δ box; the polished controller is returned only if
+its refined mixed-µ upper bound is lower. On the pitch axis D-K alone stalls at 1.0101 (its complex
+µ is equalized at 1.01 while the real-δ µ has slack near the resonance); the polish reaches
+0.975–0.977 (docs/mu.md §6, §8).
 """
 
 from __future__ import annotations
 
+import time
 from collections.abc import Callable, Sequence
 
 import control as ct
@@ -31,7 +39,8 @@ import slycot
 from ..analysis.mu import RP_BLOCKS, _complexified, frequency_response, mu_upper, parse_blocks
 from ..errors import DesignError, FcsitlError
 
-__all__ = ["hinf_kstep", "fit_dscale", "scaled_plant", "dk_iteration", "format_row", "format_iterations"]
+__all__ = ["hinf_kstep", "fit_dscale", "scaled_plant", "dk_iteration", "mu_k_polish", "format_row",
+           "format_iterations"]
 
 
 def _try_gamma(P, g, nmeas, ncon):
@@ -324,6 +333,10 @@ def dk_iteration(
     fit_power: float = 4.0,
     candidates: bool = True,
     initial_controller: ct.StateSpace | None = None,
+    polish: bool = False,
+    polish_order: int = 6,
+    polish_time: float = 12.0,
+    time_limit: float | None = None,
     progress: Callable[[dict], None] | None = None,
 ):
     """µ-synthesis by D-K iteration.
@@ -363,6 +376,21 @@ def dk_iteration(
     initial_controller : control.StateSpace, optional
         Start from this controller instead of the H∞ controller for D = I (iteration 1 then
         analyzes it; its "gamma" is the unscaled closed-loop norm).
+    polish : bool
+        After the D-K iterations, run :func:`mu_k_polish` on the best D-K controller (reduced to
+        ``polish_order`` states; local optimization of its coefficients on the sampled
+        real-parameter RP level) and return the polished controller **only if** its mixed-µ
+        upper bound (real blocks real, AB13MD, peak refined) is below the D-K controller's.
+        Needs real scalar blocks plus one complex performance block and a SISO controller.
+        ``info['polish']`` reports both peaks; ``info['dk_controller']`` is the D-K controller.
+    polish_order : int
+        States of the polished controller.
+    polish_time : float
+        Seconds allowed for the polish's optimization loop.
+    time_limit : float, optional
+        Wall-clock budget [s] for the whole call: no new D-K iteration is started when the
+        previous one's duration (plus ``polish_time`` + 3 s with ``polish``) would exceed it.
+        Default: none without ``polish``, 55 s with it.
     progress : callable, optional
         Called with a one-line summary (str, :func:`format_row`) after each iteration; the
         iteration dicts themselves are in ``info['iterations']``.
@@ -375,7 +403,7 @@ def dk_iteration(
         ``iterations`` (list of ``{iteration, controller_order, dscale_order, gamma, peak_mu,
         peak_mu_mixed, peak_frequency_rad_s, fit_orders}``; ``dscale_order`` counts the states of
         D and D⁻¹ together, as the thesis's "Total D-Scale Order"), ``best_iteration``, ``mode``,
-        ``omega``, ``stopped`` (reason).
+        ``omega``, ``stopped`` (reason); with ``polish`` also ``polish`` and ``dk_controller``.
     """
     if mode not in ("complex", "mixed"):
         raise FcsitlError(f"mode must be 'complex' or 'mixed', got {mode!r}")
@@ -384,6 +412,12 @@ def dk_iteration(
     blocks = parse_blocks(blocks)
     if blocks[-1].kind == "real":
         raise FcsitlError("the last block must be the (complex) performance block")
+    if polish and (nmeas != 1 or ncon != 1 or any(b.kind != "real" for b in blocks[:-1])):
+        raise FcsitlError("polish needs a SISO controller and real scalar blocks plus one performance block")
+    t_start = time.perf_counter()
+    if time_limit is None and polish:
+        time_limit = 55.0
+    reserve = (polish_time + 3.0) if polish else 0.0
     omega = np.logspace(-3, 3, 120) if omega is None else np.asarray(omega, float)
     n_lo = n_hi = 8
     omega_x = np.concatenate([np.geomspace(omega[0] * 1e-3, omega[0], n_lo, endpoint=False),
@@ -456,6 +490,7 @@ def dk_iteration(
     if state is None:
         raise DesignError("D-K iteration 1: the H∞ controller does not stabilize P")
     n_candidates = 0
+    t_iter = time.perf_counter()
     for it in range(1, max_iter + 1):
         K, up_c, Mf = state["K"], state["up"], state["Mf"]
         up_mixed = up_c if mode == "mixed" else np.array([mu_upper(Mf[k], blocks).value for k in range(len(omega))])
@@ -485,6 +520,11 @@ def dk_iteration(
         prev_peak = peak
         if it == max_iter:
             break
+        now = time.perf_counter()
+        if time_limit is not None and (now - t_start) + (now - t_iter) + reserve > time_limit:
+            stopped = "time limit"
+            break
+        t_iter = now
         # D step: candidate fits (automatic per-block orders, and uniform orders 1..max_dorder);
         # each is tried through the next K step and the one with the lowest peak µ is kept
         rules = [None] + list(range(1, max_dorder + 1)) if candidates else [None]
@@ -509,7 +549,292 @@ def dk_iteration(
             break
         Ds, orders, state = nxt
     _, K, bi = best
-    return K, {"iterations": iters, "best_iteration": bi, "mode": mode, "omega": omega, "stopped": stopped}
+    out = {"iterations": iters, "best_iteration": bi, "mode": mode, "omega": omega, "stopped": stopped}
+    if polish:
+        K, out["polish"] = _polish_and_judge(P, K, nmeas, ncon, blocks, omega, polish_order, polish_time, progress)
+        out["dk_controller"] = out["polish"].pop("dk_controller")
+    out["seconds"] = time.perf_counter() - t_start
+    return K, out
+
+
+def _mixed_peak(P, K, nmeas, ncon, blocks, omega) -> tuple[float, float]:
+    """Refined peak of the mixed-µ upper bound (AB13MD, real blocks real) of ``F_l(P, K)``;
+    ``inf`` if the loop is unstable. Grid: ``omega`` widened by a decade each side, 200 points."""
+    from ..analysis.mu import refine_peak
+
+    M = P.lft(K, nu=ncon, ny=nmeas)
+    if M.nstates and np.max(np.linalg.eigvals(M.A).real) >= 0:
+        return np.inf, np.nan
+    M = ct.ss(M.A, M.B, M.C, M.D)
+    w = np.geomspace(omega[0] / 10, omega[-1] * 10, 200)
+    Mf = frequency_response(M, w)
+    up = np.array([mu_upper(Mf[k], blocks).value for k in range(len(w))])
+    return refine_peak(lambda x: mu_upper(frequency_response(M, [x])[0], blocks).value, w, up, rtol=1e-5)
+
+
+def _polish_and_judge(P, K, nmeas, ncon, blocks, omega, order, max_time, progress):
+    """:func:`mu_k_polish` of ``K``; the polished controller is kept only if its refined
+    mixed-µ peak is lower than ``K``'s."""
+    before, w_before = _mixed_peak(P, K, nmeas, ncon, blocks, omega)
+    try:
+        Kp, pinfo = mu_k_polish(P, K, nmeas, ncon, blocks, order=order, omega=omega, max_time=max_time)
+        after, w_after = _mixed_peak(P, Kp, nmeas, ncon, blocks, omega)
+    except (FcsitlError, DesignError, np.linalg.LinAlgError, ValueError) as e:
+        Kp, pinfo, after, w_after = None, {"error": str(e)}, np.inf, np.nan
+    accepted = bool(after < before)
+    pinfo.update({"mixed_peak_before": float(before), "mixed_peak_frequency_before_rad_s": float(w_before),
+                  "mixed_peak_after": float(after), "mixed_peak_frequency_after_rad_s": float(w_after),
+                  "accepted": accepted, "dk_controller": K})
+    if progress is not None:
+        progress(f"µ-K polish: order {pinfo.get('order')}, sampled RP level {pinfo.get('objective_start', float('nan')):.4g}"
+                 f" -> {pinfo.get('objective', float('nan')):.4g}; refined mixed-µ peak {before:.4g} -> {after:.4g}"
+                 f" ({'accepted' if accepted else 'rejected'})")
+    return (Kp if accepted else K), pinfo
+
+
+
+# ----------------------------------------------------------------------------------------------
+# µ-K polish: local optimization of a low-order controller's coefficients
+
+
+def _tf_coeffs(K: ct.StateSpace):
+    """Numerator and monic denominator of a SISO state-space controller."""
+    tf = ct.tf(K)
+    num = np.atleast_1d(np.asarray(tf.num[0][0], float))
+    den = np.atleast_1d(np.asarray(tf.den[0][0], float))
+    num = num / den[0]
+    den = den / den[0]
+    num = np.trim_zeros(num, "f") if np.any(num) else np.zeros(1)
+    return num, den
+
+
+def _canon(num, den):
+    """Controllable canonical realization of ``num/den`` (den monic, deg num ≤ deg den)."""
+    n = len(den) - 1
+    numf = np.r_[np.zeros(n + 1 - len(num)), num]
+    Dk = numf[0]
+    c = numf[1:] - Dk * den[1:]
+    A = np.zeros((n, n))
+    if n:
+        A[0, :] = -den[1:]
+        A[1:, :-1] = np.eye(n - 1)
+    B = np.zeros((n, 1))
+    if n:
+        B[0, 0] = 1.0
+    return A, B, c[None, :], np.array([[Dk]])
+
+
+def _closed_loop_abcd(P_abcd, K_abcd, nmeas, ncon):
+    """Lower LFT ``F_l(P, K)`` in state space (numpy; general ``D22``)."""
+    A, B, C, D = P_abcd
+    Ak, Bk, Ck, Dk = K_abcd
+    nw = B.shape[1] - ncon
+    nz = C.shape[0] - nmeas
+    B1, B2 = B[:, :nw], B[:, nw:]
+    C1, C2 = C[:nz], C[nz:]
+    D11, D12, D21, D22 = D[:nz, :nw], D[:nz, nw:], D[nz:, :nw], D[nz:, nw:]
+    E = np.linalg.inv(np.eye(nmeas) - D22 @ Dk)  # y = E (C2 x + D21 w + D22 Ck xk)
+    Ay = E @ C2
+    Ayk = E @ D22 @ Ck
+    By = E @ D21
+    Ux, Uxk, Uw = Dk @ Ay, Ck + Dk @ Ayk, Dk @ By
+    Acl = np.block([[A + B2 @ Ux, B2 @ Uxk], [Bk @ Ay, Ak + Bk @ Ayk]])
+    Bcl = np.vstack([B1 + B2 @ Uw, Bk @ By])
+    Ccl = np.hstack([C1 + D12 @ Ux, D12 @ Uxk])
+    Dcl = D11 + D12 @ Uw
+    return Acl, Bcl, Ccl, Dcl
+
+
+def mu_k_polish(
+    P: ct.StateSpace,
+    K: ct.StateSpace,
+    nmeas: int = 1,
+    ncon: int = 1,
+    blocks=RP_BLOCKS,
+    *,
+    order: int = 6,
+    omega=None,
+    levels: Sequence[float] = (-1.0, 0.0, 1.0),
+    max_rounds: int = 40,
+    max_time: float = 20.0,
+    n_freq: int = 400,
+    stab_margin: float = 1e-6,
+):
+    """Local "µ-K" optimization of a low-order controller, started from ``K``.
+
+    ``K`` is reduced to ``order`` states (balanced truncation of its stable part,
+    :func:`fcsitl.design.reduce.reduce_controller`), written as ``num(s)/den(s)`` and every
+    nonzero coefficient ``c_i`` is varied as ``c_i0·exp(p_i)``. The objective is the robust
+    performance level over a sample of the real parameters: for every ``δ`` in
+    ``product(levels)`` (the box's vertices, edge midpoints and centre by default) the perturbed
+    loop ``F_u(F_l(P, K), diag(δ)/t)`` must be stable and its performance channel must satisfy
+    ``σ̄ ≤ t`` at every frequency of a 400-point grid (``omega`` widened by a decade each side);
+    ``t`` is minimized (SLSQP on the epigraph, constraints kept where σ̄ > 0.9·max, trust region
+    on ``p`` that grows on success and halves on failure). Since the sampled ``δ`` lie in the
+    box, ``t`` is a lower bound of the loop's real-parameter RP µ; the caller judges the result by
+    the mixed-µ upper bound (:func:`dk_iteration` does).
+
+    Supported structures: real scalar blocks followed by one full complex performance block; SISO
+    controller (``nmeas = ncon = 1``).
+
+    Returns
+    -------
+    (K_polished, info) : (control.StateSpace, dict)
+        ``info``: ``order``, ``objective_start``, ``objective`` (sampled level t), ``rounds``,
+        ``seconds``.
+    """
+    import itertools
+
+    from scipy.optimize import minimize
+
+    from .reduce import reduce_controller
+
+    blocks = parse_blocks(blocks)
+    if nmeas != 1 or ncon != 1:
+        raise FcsitlError("mu_k_polish: SISO controllers only (nmeas = ncon = 1)")
+    if any(b.kind != "real" for b in blocks[:-1]) or blocks[-1].kind == "real":
+        raise FcsitlError("mu_k_polish: the structure must be real scalars followed by one complex performance block")
+    t0 = time.perf_counter()
+    nr = len(blocks) - 1
+    omega = np.logspace(-3, 3, 120) if omega is None else np.asarray(omega, float)
+    w = np.geomspace(omega[0] / 10, omega[-1] * 10, n_freq)
+    s = 1j * w
+    K = ct.ss(K)
+    Kr = K
+    for n in range(min(order, K.nstates), K.nstates + 1):
+        try:
+            Kr = reduce_controller(K, n)
+        except FcsitlError:
+            continue
+        cl = P.lft(Kr, nu=ncon, ny=nmeas)
+        if not cl.nstates or np.max(np.linalg.eigvals(cl.A).real) < 0:
+            break
+    else:
+        Kr = K
+    num0, den0 = _tf_coeffs(Kr)
+    inum = np.flatnonzero(num0)
+    iden = np.flatnonzero(den0[1:]) + 1
+    P_abcd = tuple(np.asarray(X, float) for X in (P.A, P.B, P.C, P.D))
+    Pf = frequency_response(P, w)  # (nf, nz+1, nw+1)
+    nz, nw = Pf.shape[1] - nmeas, Pf.shape[2] - ncon
+    P11, P12, P21, P22 = Pf[:, :nz, :nw], Pf[:, :nz, nw:], Pf[:, nz:, :nw], Pf[:, nz:, nw:]
+    dl = np.array(list(itertools.product(np.asarray(levels, float), repeat=nr)))  # (ns, nr)
+
+    def unpack(p):
+        num, den = num0.copy(), den0.copy()
+        num[inum] = num0[inum] * np.exp(p[:len(inum)])
+        den[iden] = den0[iden] * np.exp(p[len(inum):])
+        return num, den
+
+    def sliced(idx):
+        """The plant's frequency response at grid indices ``idx`` (cached per constraint set)."""
+        sl = slice(None) if idx is None else idx
+        return s[sl], P11[sl], P12[sl], P21[sl], P22[sl, 0, 0]
+
+    def levels_at(p, t, pairs=None, cache=None):
+        """σ̄ of the perturbed performance channel at (sample, frequency) pairs (all if None)."""
+        num, den = unpack(p)
+        ss_, p11, p12, p21, p22 = cache if cache is not None else sliced(None if pairs is None else pairs[:, 1])
+        k = np.polyval(num, ss_) / np.polyval(den, ss_)
+        M = (p11 + p12 * (k / (1.0 - p22 * k))[:, None, None] * p21)[None]
+        Dl = (dl / t)[:, None, :] if pairs is None else (dl[pairs[:, 0]] / t)[None]
+        M11, M12, M21, M22 = M[..., :nr, :nr], M[..., :nr, nr:], M[..., nr:, :nr], M[..., nr:, nr:]
+        X = np.linalg.solve(np.eye(nr) - M11 * Dl[..., None, :], M12)  # (I - M11 Δ)^-1 M12
+        F = M22 + (M21 * Dl[..., None, :]) @ X
+        if 1 in F.shape[-2:]:
+            return np.sqrt(np.sum(np.abs(F) ** 2, axis=(-2, -1)))
+        return np.linalg.norm(F, ord=2, axis=(-2, -1))
+
+    def worst_pole(p, t):
+        Acl, Bcl, Ccl, Dcl = _closed_loop_abcd(P_abcd, _canon(*unpack(p)), nmeas, ncon)
+        B1, C1, D11 = Bcl[:, :nr], Ccl[:nr], Dcl[:nr, :nr]
+        worst = -np.inf
+        for d in dl:
+            Dd = np.diag(d / t)
+            try:
+                X = np.linalg.solve(np.eye(nr) - Dd @ D11, Dd)
+            except np.linalg.LinAlgError:
+                return np.inf
+            worst = max(worst, float(np.linalg.eigvals(Acl + B1 @ X @ C1).real.max()))
+        return worst
+
+    def objective(p, t):
+        """max σ̄ over samples and grid with the samples scaled by 1/t (inf if a loop is unstable)."""
+        if worst_pole(p, t) >= -stab_margin:
+            return np.inf
+        return float(levels_at(p, t).max())
+
+    def fixed_point(p, t):
+        """The sampled RP level: the root of objective(p, t) = t (objective is non-increasing in
+        t: a larger t shrinks the sampled box). Fixed-point steps, then bisection if needed."""
+        for _ in range(10):
+            v = objective(p, t)
+            if not np.isfinite(v):
+                break
+            if abs(v - t) <= 1e-9 * t:
+                return v
+            t = v
+        lo, hi = t, t
+        while not objective(p, hi) <= hi:
+            hi *= 1.5
+            if hi > 1e6:
+                return np.inf
+        while objective(p, lo) <= lo and lo > 1e-9:
+            lo /= 1.5
+        while hi - lo > 1e-9 * hi:
+            mid = 0.5 * (lo + hi)
+            if objective(p, mid) <= mid:
+                hi = mid
+            else:
+                lo = mid
+        return hi
+
+    p = np.zeros(len(inum) + len(iden))
+    t = fixed_point(p, 1.0)
+    if not np.isfinite(t):
+        return Kr, {"order": int(Kr.nstates), "objective_start": float("inf"), "objective": float("inf"),
+                    "rounds": 0, "seconds": time.perf_counter() - t0}
+    t_start = t
+    tr = 0.05
+    rounds = 0
+    for rounds in range(1, max_rounds + 1):
+        if time.perf_counter() - t0 > max_time or tr < 1e-4:
+            break
+        lv = levels_at(p, t)
+        pairs = np.argwhere(lv > 0.9 * lv.max())
+        cache = sliced(pairs[:, 1])
+
+        def cons(x, pairs=pairs, cache=cache):
+            return x[-1] - levels_at(x[:-1], x[-1], pairs, cache).ravel()
+
+        def scon(x):
+            return -stab_margin - worst_pole(x[:-1], x[-1])
+
+        try:
+            r = minimize(lambda x: x[-1], np.r_[p, t], method="SLSQP",
+                         constraints=[{"type": "ineq", "fun": cons}, {"type": "ineq", "fun": scon}],
+                         bounds=[(pi - tr, pi + tr) for pi in p] + [(0.5 * t, 2.0 * t)],
+                         options={"maxiter": 50})
+            pn = r.x[:-1]
+            tn = fixed_point(pn, max(r.x[-1], 1e-3))
+        except (ValueError, np.linalg.LinAlgError, RuntimeError):
+            tn = np.inf
+        if tn < t * (1 - 1e-7):
+            p, t = pn, tn
+            tr = min(tr * 1.5, 0.5)
+        else:
+            tr /= 2
+    num, den = unpack(p)
+    A, B, C, D = _canon(num, den)
+    Kp = ct.ss(A, B, C, D)
+    if Kp.nstates and np.all(np.linalg.eigvals(A).real < 0):
+        try:  # a balanced realization (the canonical one spans ~10 decades in its coefficients)
+            Kb = ct.balred(Kp, Kp.nstates, method="truncate")
+            Kp = ct.ss(Kb.A, Kb.B, Kb.C, Kb.D)
+        except Exception:  # keep the canonical realization
+            pass
+    return Kp, {"order": int(Kp.nstates), "objective_start": float(t_start), "objective": float(t),
+                "rounds": rounds, "seconds": time.perf_counter() - t0}
 
 
 def format_row(row: dict, mode: str = "complex") -> str:

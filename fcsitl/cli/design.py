@@ -23,7 +23,9 @@ methods:
          thesis ran it, or --gamma G for the central controller at exactly G
   lsdp   Glover–McFarlane loop shaping with the airframe's W1/W2; γ = factor · γmin
   di     dynamic inversion with second-order desired dynamics and an attitude outer loop
-  mu     µ-synthesis by D-K iteration (issue 3)
+  mu     µ-synthesis: D-K iteration (complex µ in the D step, like dkit; --mu-mode mixed for
+         mixed-µ D scalings), then a µ-K polish of a 6-state controller on the real-parameter
+         robust-performance level (--no-polish for D-K alone); ~1 min per axis
 
 examples:
   fcsitl design --method hinf --axis pitch -o hinf_pitch.json
@@ -56,6 +58,11 @@ def register(sub) -> None:
     p.add_argument("--order", type=int, metavar="N", help="reduce the controller to N states (balanced truncation)")
     p.add_argument("--mu-mode", choices=("complex", "mixed"), default=None, help="mu: D step with real δ treated as complex (dkit) or mixed µ (D-G-K)")
     p.add_argument("--max-iter", type=int, default=None, help="mu: maximum D-K iterations")
+    p.add_argument(
+        "--no-polish",
+        action="store_true",
+        help="mu: D-K iteration alone, without the final µ-K polish of a 6-state controller on the real-parameter RP level",
+    )
     p.add_argument("-o", "--output", metavar="FILE", help="coefficient file to write (default: METHOD_AXIS.json)")
     p.add_argument("--no-analysis", action="store_true", help="skip the analysis of the designed loop")
     p.add_argument("--json", action="store_true", help="print one JSON object on stdout")
@@ -70,8 +77,10 @@ def run(args) -> int:
         mu_options["mode"] = args.mu_mode
     if args.max_iter:
         mu_options["max_iter"] = args.max_iter
+    if args.no_polish:
+        mu_options["polish"] = False
     if args.method != "mu" and mu_options:
-        raise FcsitlError("--mu-mode and --max-iter apply to --method mu only")
+        raise FcsitlError("--mu-mode, --max-iter and --no-polish apply to --method mu only")
     if args.method != "hinf" and args.gamma is not None:
         raise FcsitlError("--gamma applies to --method hinf only")
     out = design(

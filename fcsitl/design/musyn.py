@@ -335,7 +335,7 @@ def dk_iteration(
     initial_controller: ct.StateSpace | None = None,
     polish: bool = False,
     polish_order: int = 6,
-    polish_time: float = 12.0,
+    polish_rounds: int = 25,
     time_limit: float | None = None,
     progress: Callable[[dict], None] | None = None,
 ):
@@ -385,12 +385,13 @@ def dk_iteration(
         ``info['polish']`` reports both peaks; ``info['dk_controller']`` is the D-K controller.
     polish_order : int
         States of the polished controller.
-    polish_time : float
-        Seconds allowed for the polish's optimization loop.
+    polish_rounds : int
+        Trust-region rounds of the polish's optimization (a count, not a time, so that the
+        result does not depend on the machine's load).
     time_limit : float, optional
         Wall-clock budget [s] for the whole call: no new D-K iteration is started when the
-        previous one's duration (plus ``polish_time`` + 3 s with ``polish``) would exceed it.
-        Default: none without ``polish``, 55 s with it.
+        previous one's duration (plus 15 s reserved for ``polish``) would exceed it. Default
+        none: then the result is the same on every machine; with a budget it depends on speed.
     progress : callable, optional
         Called with a one-line summary (str, :func:`format_row`) after each iteration; the
         iteration dicts themselves are in ``info['iterations']``.
@@ -415,9 +416,7 @@ def dk_iteration(
     if polish and (nmeas != 1 or ncon != 1 or any(b.kind != "real" for b in blocks[:-1])):
         raise FcsitlError("polish needs a SISO controller and real scalar blocks plus one performance block")
     t_start = time.perf_counter()
-    if time_limit is None and polish:
-        time_limit = 55.0
-    reserve = (polish_time + 3.0) if polish else 0.0
+    reserve = 15.0 if polish else 0.0
     omega = np.logspace(-3, 3, 120) if omega is None else np.asarray(omega, float)
     n_lo = n_hi = 8
     omega_x = np.concatenate([np.geomspace(omega[0] * 1e-3, omega[0], n_lo, endpoint=False),
@@ -551,7 +550,7 @@ def dk_iteration(
     _, K, bi = best
     out = {"iterations": iters, "best_iteration": bi, "mode": mode, "omega": omega, "stopped": stopped}
     if polish:
-        K, out["polish"] = _polish_and_judge(P, K, nmeas, ncon, blocks, omega, polish_order, polish_time, progress)
+        K, out["polish"] = _polish_and_judge(P, K, nmeas, ncon, blocks, omega, polish_order, polish_rounds, progress)
         out["dk_controller"] = out["polish"].pop("dk_controller")
     out["seconds"] = time.perf_counter() - t_start
     return K, out
@@ -572,12 +571,12 @@ def _mixed_peak(P, K, nmeas, ncon, blocks, omega) -> tuple[float, float]:
     return refine_peak(lambda x: mu_upper(frequency_response(M, [x])[0], blocks).value, w, up, rtol=1e-5)
 
 
-def _polish_and_judge(P, K, nmeas, ncon, blocks, omega, order, max_time, progress):
+def _polish_and_judge(P, K, nmeas, ncon, blocks, omega, order, max_rounds, progress):
     """:func:`mu_k_polish` of ``K``; the polished controller is kept only if its refined
     mixed-µ peak is lower than ``K``'s."""
     before, w_before = _mixed_peak(P, K, nmeas, ncon, blocks, omega)
     try:
-        Kp, pinfo = mu_k_polish(P, K, nmeas, ncon, blocks, order=order, omega=omega, max_time=max_time)
+        Kp, pinfo = mu_k_polish(P, K, nmeas, ncon, blocks, order=order, omega=omega, max_rounds=max_rounds)
         after, w_after = _mixed_peak(P, Kp, nmeas, ncon, blocks, omega)
     except (FcsitlError, DesignError, np.linalg.LinAlgError, ValueError) as e:
         Kp, pinfo, after, w_after = None, {"error": str(e)}, np.inf, np.nan
@@ -656,7 +655,7 @@ def mu_k_polish(
     omega=None,
     levels: Sequence[float] = (-1.0, 0.0, 1.0),
     max_rounds: int = 40,
-    max_time: float = 20.0,
+    max_time: float | None = None,
     n_freq: int = 400,
     stab_margin: float = 1e-6,
 ):
@@ -798,7 +797,7 @@ def mu_k_polish(
     tr = 0.05
     rounds = 0
     for rounds in range(1, max_rounds + 1):
-        if time.perf_counter() - t0 > max_time or tr < 1e-4:
+        if (max_time is not None and time.perf_counter() - t0 > max_time) or tr < 1e-4:
             break
         lv = levels_at(p, t)
         pairs = np.argwhere(lv > 0.9 * lv.max())

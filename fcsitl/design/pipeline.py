@@ -116,7 +116,8 @@ def design(
         except ImportError:
             raise DesignError("µ-synthesis (D-K iteration) is not available in this build") from None
         P = generalized_plant(ax)
-        opts = dict(mu_options or {})
+        # the µ-K polish is on by default: D-K alone stalls at RP µ 1.010 on pitch (docs/mu.md §8)
+        opts = {"polish": True, **(mu_options or {})}
         say(f"{axis}: µ-synthesis by D-K iteration {opts or ''}")
         K, info = dk_iteration(P, progress=say, **opts)
         figures.update({k: v for k, v in info.items() if isinstance(v, (int, float, str))})

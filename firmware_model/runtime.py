@@ -27,6 +27,7 @@ from .control.chain import AXIS_ORDER, MODE_ATTITUDE, MODE_RATE, AxisController,
 from .health import LinkMonitor, attitude_ok, gyro_ok, quaternion_ok
 from .link import contract
 from .link import dronecan_codec as dc
+from .link import fastpath
 from .link.mavio import Decoder, Encoder
 from .params import ParamError, ParamTable, default_specs
 from .stats import PeriodStats, RingStats, lockstep_due, next_deadline
@@ -38,6 +39,8 @@ DEFAULT_ATTITUDE_GAIN_1_S = 4.0
 DEFAULT_RATE_LIMIT_RAD_S = 1.0
 
 MAX_DATAGRAMS_PER_WAKE = 256
+_SENSOR_ID = fastpath.SENSOR_ID
+_FAST_NAMES = {fastpath.SENSOR_ID: fastpath.HIL_SENSOR.name, fastpath.STATE_ID: fastpath.HIL_STATE_QUATERNION.name}
 #: telemetry percentiles cover the most recent cycles only (bounded cost between cycles)
 TELEMETRY_WINDOW = 1024
 
@@ -203,7 +206,10 @@ class Firmware:
         # ---- links
         self.hil_dec = Decoder()
         self.gcs_dec = Decoder()
-        self.hil_enc = Encoder()
+        self.hil_framer = fastpath.ActuatorFramer()  #: HIL_ACTUATOR_CONTROLS, pre-framed (seq kept here)
+        #: decode the simulator's HIL_SENSOR / HIL_STATE_QUATERNION datagrams without pymavlink
+        #: (fastpath.hil_frames; anything else still goes through pymavlink). False: always pymavlink.
+        self.fast_hil = True
         self.gcs_enc = Encoder()
         self.hil_sock = None
         self.gcs_sock = None
@@ -415,6 +421,19 @@ class Firmware:
     # ------------------------------------------------------------------ plant link
     def on_hil_datagram(self, data: bytes, addr) -> None:
         self.hil_peer = addr
+        fast = self.hil_dec.decode_hil(data) if self.fast_hil else None
+        if fast is not None:  # the lockstep hot path: same handlers, same order, same counts
+            for mid, v in fast:
+                try:
+                    if mid == _SENSOR_ID:
+                        self._hil_sensor(v[0], v[1], v[2], v[3])
+                    else:
+                        self._hil_state(v[0], v[1:])
+                except Exception as e:  # noqa: BLE001 - as below
+                    self.handler_errors += 1
+                    self.log("hil_message_failed", type=_FAST_NAMES[mid],
+                             error=json.dumps(f"{type(e).__name__}: {e}"))
+            return
         for m in self.hil_dec.decode(data):
             t = m.get_type()
             try:
@@ -429,41 +448,46 @@ class Firmware:
                 self.log("hil_message_failed", type=t, error=json.dumps(f"{type(e).__name__}: {e}"))
 
     def on_hil_sensor(self, m) -> None:
+        self._hil_sensor(m.time_usec, m.xgyro, m.ygyro, m.zgyro)
+
+    def _hil_sensor(self, time_usec: int, xgyro: float, ygyro: float, zgyro: float) -> None:
         self.sensors_rx += 1
-        valid = gyro_ok(m.xgyro, m.ygyro, m.zgyro)
+        valid = gyro_ok(xgyro, ygyro, zgyro)
         if valid:
-            self.rate[0] = m.xgyro
-            self.rate[1] = m.ygyro
-            self.yaw_rate = m.zgyro
+            self.rate[0] = xgyro
+            self.rate[1] = ygyro
+            self.yaw_rate = zgyro
             self.have_rate = True
             self._link_event(self.link.on_data(time.monotonic()))
         else:
             self.rejected_sensors += 1
-        self.sensor_time_us = m.time_usec
+        self.sensor_time_us = time_usec
         if not self.cfg.lockstep:
             return
         if self.can is not None:  # servo Status in, judged on simulation time
-            self._can_poll(m.time_usec * 1e-6)
+            self._can_poll(time_usec * 1e-6)
         if self.pending is not None:  # the previous sensor never got its attitude
             self._answer(stale=True)
-        self.pending = (m.time_usec, valid, time.monotonic())
-        if self.att_time_us == m.time_usec or not self._needs_attitude():
+        self.pending = (time_usec, valid, time.monotonic())
+        if self.att_time_us == time_usec or not self._needs_attitude():
             self._answer(stale=False)
 
     def on_hil_state(self, m) -> None:
-        q = m.attitude_quaternion
+        self._hil_state(m.time_usec, m.attitude_quaternion)
+
+    def _hil_state(self, time_usec: int, q) -> None:
         if quaternion_ok(q):
             roll, pitch, yaw = contract.euler_from_quaternion(q)
             if attitude_ok(roll, pitch):
                 self.att[0], self.att[1], self.yaw = roll, pitch, yaw
-                self.att_time_us = m.time_usec
+                self.att_time_us = time_usec
                 self.attitude_rx += 1
             else:
                 self.rejected_sensors += 1
         else:
             self.rejected_sensors += 1
-        if self.pending is not None and self.pending[0] == m.time_usec:
-            self._answer(stale=self.att_time_us != m.time_usec)  # a rejected attitude: the last one
+        if self.pending is not None and self.pending[0] == time_usec:
+            self._answer(stale=self.att_time_us != time_usec)  # a rejected attitude: the last one
 
     def _needs_attitude(self) -> bool:
         return self.params.get("FLT_MODE") == MODE_ATTITUDE or self.chain.needs_attitude or self.have_ext
@@ -492,8 +516,7 @@ class Firmware:
         if self.can is not None:  # the servos' commands first; HIL_ACTUATOR_CONTROLS stays the lockstep token
             self._can_send(time_usec)
         mode = contract.MODE_HIL | (contract.MODE_ARMED if self.armed else 0)
-        msg = self.hil_enc.mav.hil_actuator_controls_encode(int(time_usec), c, mode, flags)
-        self._sendto(self.hil_sock, self.hil_enc.pack(msg), self.hil_peer)
+        self._sendto(self.hil_sock, self.hil_framer.pack(int(time_usec), c, mode, flags), self.hil_peer)
         self.actuator_tx += 1
 
     # ------------------------------------------------------------------ CAN actuator bus

@@ -12,47 +12,15 @@ import struct
 
 from firmware_model.link import contract
 from firmware_model.link.contract import mavlink
-from pymavlink.generator.mavcrc import x25crc
 
-STX2 = 0xFD
-STX1 = 0xFE
-HEADER2 = struct.Struct("<BBBBBBBHB")
-_CRC = struct.Struct("<H")  # stx len incompat compat seq sys comp msgid(lo16) msgid(hi8)
-SIGNED = 0x01
-SIGNATURE_LEN = 13
+# the pure framing is the firmware's (it owns the MAVLink contract); one copy for both sides
+from firmware_model.link.fastpath import HEADER2, SIGNATURE_LEN, SIGNED, STX1, STX2, MessageLayout, crc16
 
-
-try:  # pymavlink's own fast CRC backend (a pymavlink dependency); x25crc is the fallback
-    from fastcrc.crc16 import mcrf4xx as _mcrf4xx
-except ImportError:  # pragma: no cover
-    _mcrf4xx = None
-
-
-def crc16(buf: bytes) -> int:
-    """CRC-16/MCRF4XX (the MAVLink X.25 checksum) of ``buf``."""
-    if _mcrf4xx is not None:
-        return _mcrf4xx(buf)
-    return x25crc(buf).crc
+_CRC = struct.Struct("<H")
 
 
 def _crc(buf: bytes, extra: int) -> int:
     return crc16(buf + bytes((extra,)))
-
-
-class MessageLayout:
-    """Wire layout of one message type, from pymavlink's generated class."""
-
-    __slots__ = ("cls", "id", "crc_extra", "extra_byte", "struct", "size", "fields", "lengths")
-
-    def __init__(self, cls):
-        self.cls = cls
-        self.id = cls.id
-        self.crc_extra = cls.crc_extra
-        self.extra_byte = bytes((cls.crc_extra,))
-        self.struct = struct.Struct(cls.unpacker.format)
-        self.size = self.struct.size
-        self.fields = cls.ordered_fieldnames  # wire order
-        self.lengths = dict(zip(cls.fieldnames, cls.lengths))
 
 
 LAYOUTS = {

@@ -9,6 +9,7 @@ the dialect) and ``foreign_target`` (``target_system`` is neither 0 nor ours).
 from __future__ import annotations
 
 from . import contract
+from . import fastpath
 
 mavlink = contract.mavlink
 
@@ -42,6 +43,21 @@ class Decoder:
         mav.buf_index = 0
         mav.expected_length = mavlink.HEADER_LEN_V1 + 2
         mav.have_prefix_error = False
+
+    def decode_hil(self, data: bytes):
+        """Fast path for the simulator's lockstep datagrams, counted like :meth:`decode`.
+
+        ``[(msgid, values), ...]`` (see :func:`.fastpath.hil_frames`) when ``data`` is nothing but
+        valid ``HIL_SENSOR`` / ``HIL_STATE_QUATERNION`` frames from the simulator; None (nothing
+        counted) for anything else, which the caller then passes to :meth:`decode`. Those two
+        messages have no ``target_system``, so pymavlink would return exactly these messages
+        and count no error.
+        """
+        out = fastpath.hil_frames(data)
+        if out is not None:
+            self.datagrams += 1
+            self.messages += len(out)
+        return out
 
     def decode(self, data: bytes) -> list:
         """Messages of one datagram that are well formed, known and addressed to us."""

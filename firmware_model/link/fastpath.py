@@ -1,0 +1,220 @@
+"""Struct-based MAVLink 2 framing for the lockstep hot path (pure; no sockets).
+
+pymavlink's generated message classes give each message's wire layout (``unpacker.format``,
+field order, array lengths, ``crc_extra``); this module only frames and unframes with
+:mod:`struct` and checks the CRC-16/MCRF4XX with the message's CRC_EXTRA (through ``fastcrc``,
+pymavlink's own fast backend, when it is installed). Nothing here decides what a field means:
+that is :mod:`.contract`.
+
+* :func:`hil_frames` decodes a datagram that is nothing but unsigned, CRC-valid MAVLink 2
+  ``HIL_SENSOR`` / ``HIL_STATE_QUATERNION`` frames from the simulator (one of them, or the
+  bundle of both the plant sends by default). For anything else it returns ``None`` and the
+  caller hands the datagram to pymavlink's robust parser (:class:`.mavio.Decoder`), so every
+  other message, and every signed, unknown, MAVLink 1, garbled or truncated packet, is decoded
+  and counted exactly as before.
+* :class:`ActuatorFramer` packs ``HIL_ACTUATOR_CONTROLS`` into a preallocated frame,
+  byte-identical to pymavlink's ``pack`` (sequence numbers, MAVLink 2 payload truncation, CRC).
+
+The plant simulator (``fcsitl/plant/mavfast.py``) imports the shared framing pieces
+(:func:`crc16`, :class:`MessageLayout`, the header constants) from here: the firmware owns the
+MAVLink contract.
+"""
+
+from __future__ import annotations
+
+import struct
+from operator import itemgetter
+
+from pymavlink.generator.mavcrc import x25crc
+
+from . import contract
+
+mavlink = contract.mavlink
+
+STX2 = 0xFD  #: MAVLink 2 start byte
+STX1 = 0xFE  #: MAVLink 1 start byte
+#: stx len incompat compat seq sys comp msgid(lo16) msgid(hi8)
+HEADER2 = struct.Struct("<BBBBBBBHB")
+HEADER_LEN = 10
+SIGNED = 0x01  #: incompat_flags bit: the frame carries a signature
+SIGNATURE_LEN = 13
+
+try:  # pymavlink's own fast CRC backend (a pymavlink dependency); x25crc is the fallback
+    from fastcrc.crc16 import mcrf4xx as _mcrf4xx
+except ImportError:  # pragma: no cover
+    _mcrf4xx = None
+
+
+def crc16(buf) -> int:
+    """CRC-16/MCRF4XX (the MAVLink X.25 checksum) of the bytes-like ``buf``."""
+    if _mcrf4xx is not None:
+        return _mcrf4xx(buf)
+    return x25crc(bytes(buf)).crc
+
+
+if _mcrf4xx is not None:
+
+    def crc16_extra(buf, extra: bytes) -> int:
+        """CRC of ``buf`` followed by the one-byte ``extra`` (a message's CRC_EXTRA), no copy."""
+        return _mcrf4xx(extra, _mcrf4xx(buf))
+
+else:  # pragma: no cover
+
+    def crc16_extra(buf, extra: bytes) -> int:
+        return x25crc(bytes(buf) + extra).crc
+
+
+class MessageLayout:
+    """Wire layout of one message type, from pymavlink's generated class.
+
+    ``fields`` is the wire order (arrays flattened in ``struct``'s values at ``slices[name]``);
+    ``crc_extra`` comes from the dialect module, never retyped.
+    """
+
+    __slots__ = ("cls", "id", "name", "crc_extra", "extra_byte", "struct", "size", "fields", "lengths",
+                 "slices", "zeros")
+
+    def __init__(self, cls):
+        self.cls = cls
+        self.id = cls.id
+        self.name = cls.msgname
+        self.crc_extra = cls.crc_extra
+        self.extra_byte = bytes((cls.crc_extra,))
+        self.struct = struct.Struct(cls.unpacker.format)
+        self.size = self.struct.size
+        self.fields = cls.ordered_fieldnames  # wire order
+        self.lengths = dict(zip(cls.ordered_fieldnames, cls.lengths))  # pymavlink's lengths are in wire order
+        self.slices = {}
+        k = 0
+        for name in self.fields:
+            n = self.lengths[name]
+            self.slices[name] = (k, n)
+            k += n
+        self.zeros = bytes(self.size)
+
+    def unpack(self, payload) -> tuple:
+        """Wire-order values of a (possibly truncated or over-long) payload, as pymavlink reads it."""
+        n = len(payload)
+        if n < self.size:
+            payload = bytes(payload) + self.zeros[n:]
+        return self.struct.unpack_from(payload)
+
+    def as_dict(self, values: tuple) -> dict:
+        """Field name -> value as pymavlink's message attributes hold them (arrays as lists)."""
+        out = {}
+        for name in self.fields:
+            k, n = self.slices[name]
+            v = values[k]
+            if isinstance(v, bytes):
+                v = v.rstrip(b"\x00")
+            elif n > 1:
+                v = list(values[k:k + n])
+            out[name] = v
+        return out
+
+
+HIL_SENSOR = MessageLayout(mavlink.MAVLink_hil_sensor_message)
+HIL_STATE_QUATERNION = MessageLayout(mavlink.MAVLink_hil_state_quaternion_message)
+HIL_ACTUATOR_CONTROLS = MessageLayout(mavlink.MAVLink_hil_actuator_controls_message)
+
+#: what the runtime reads of each fast-path message, in this order (see runtime.Firmware)
+SENSOR_FIELDS = ("time_usec", "xgyro", "ygyro", "zgyro")
+STATE_FIELDS = ("time_usec", "attitude_quaternion")
+
+
+def _picker(lay: MessageLayout, names):
+    idx = []
+    for name in names:
+        k, n = lay.slices[name]
+        idx.extend(range(k, k + n))
+    return itemgetter(*idx)
+
+
+#: msgid -> (layout, picker of the values the runtime reads)
+_FAST = {
+    HIL_SENSOR.id: (HIL_SENSOR, _picker(HIL_SENSOR, SENSOR_FIELDS)),
+    HIL_STATE_QUATERNION.id: (HIL_STATE_QUATERNION, _picker(HIL_STATE_QUATERNION, STATE_FIELDS)),
+}
+SENSOR_ID = HIL_SENSOR.id
+STATE_ID = HIL_STATE_QUATERNION.id
+
+
+def hil_frames(data, sysid: int = contract.SIM_SYSID, compid: int = contract.SIM_COMPID):
+    """The fast-path messages of one datagram, or None when pymavlink must decode it.
+
+    Returns
+    -------
+    list of (msgid, values) or None
+        ``values`` for ``HIL_SENSOR``: ``(time_usec, xgyro, ygyro, zgyro)``; for
+        ``HIL_STATE_QUATERNION``: ``(time_usec, w, x, y, z)``. A list only when the whole
+        datagram is one or more complete MAVLink 2 frames, each unsigned with zero flags, from
+        ``sysid``/``compid``, of one of those two ids, with 1 <= payload length <= the full
+        payload length and a valid CRC; None otherwise (nothing is consumed or counted).
+    """
+    out = []
+    i = 0
+    n = len(data)
+    mv = None
+    while i < n:
+        if n - i < 12 or data[i] != STX2 or data[i + 2] or data[i + 3]:
+            return None
+        plen = data[i + 1]
+        end = i + 12 + plen
+        if end > n or data[i + 5] != sysid or data[i + 6] != compid:
+            return None
+        spec = _FAST.get(data[i + 7] | (data[i + 8] << 8) | (data[i + 9] << 16))
+        if spec is None:
+            return None
+        lay, pick = spec
+        if plen == 0 or plen > lay.size:
+            return None
+        if mv is None:
+            mv = memoryview(data)
+        if crc16_extra(mv[i + 1:end - 2], lay.extra_byte) != data[end - 2] | (data[end - 1] << 8):
+            return None
+        if plen == lay.size:
+            vals = lay.struct.unpack_from(data, i + 10)
+        else:  # MAVLink 2 trailing-zero truncation
+            vals = lay.struct.unpack(data[i + 10:end - 2] + lay.zeros[plen:])
+        out.append((lay.id, pick(vals)))
+        i = end
+    return out or None
+
+
+class ActuatorFramer:
+    """``HIL_ACTUATOR_CONTROLS`` frames from one identity, packed into one preallocated buffer.
+
+    Byte-identical to ``mav.hil_actuator_controls_encode(...).pack(mav)`` of a pymavlink
+    ``MAVLink(None, sysid, compid)`` whose ``seq`` is :attr:`seq` (tested); :meth:`pack` advances
+    :attr:`seq` like :class:`.mavio.Encoder` does.
+    """
+
+    def __init__(self, sysid: int = contract.FIRMWARE_SYSID, compid: int = contract.FIRMWARE_COMPID):
+        lay = HIL_ACTUATOR_CONTROLS
+        self.seq = 0
+        self._size = lay.size
+        self._extra = lay.extra_byte
+        self._payload = lay.struct
+        self._crc = struct.Struct("<H")
+        self._buf = bytearray(HEADER_LEN + lay.size + 2)
+        HEADER2.pack_into(self._buf, 0, STX2, lay.size, 0, 0, 0, sysid, compid, lay.id & 0xFFFF, lay.id >> 16)
+        self._mv = memoryview(self._buf)
+        # wire order is (time_usec, flags, controls[16], mode): checked, never assumed
+        assert lay.fields == ["time_usec", "flags", "controls", "mode"], lay.fields
+        assert lay.lengths["controls"] == 16
+
+    def pack(self, time_usec: int, controls, mode: int, flags: int):
+        """One frame (a bytes-like object valid until the next call) for these field values."""
+        buf = self._buf
+        self._payload.pack_into(buf, HEADER_LEN, time_usec, flags, *controls, mode)
+        buf[4] = self.seq
+        self.seq = (self.seq + 1) & 0xFF
+        n = self._size
+        if not mode:  # the last payload byte is zero: MAVLink 2 truncation (pymavlink keeps >= 1 byte)
+            n = max(1, len(bytes(buf[HEADER_LEN:HEADER_LEN + n]).rstrip(b"\x00")))
+        buf[1] = n
+        end = HEADER_LEN + n
+        self._crc.pack_into(buf, end, crc16_extra(self._mv[1:end], self._extra))
+        if n == self._size:
+            return buf
+        return bytes(buf[:end + 2])

@@ -135,11 +135,11 @@ def plant_only(scn: Path, extra: list[str]) -> float:
         _stop_child(p, port)
 
 
-def sitl(scn: Path, coeffs: str, out: Path, extra: list[str]) -> dict:
+def sitl(scn: Path, coeffs: str, out: Path, bundle: bool) -> dict:
     from fcsitl.sitl.run import SitlOptions, run_sitl
 
     code, s = run_sitl(SitlOptions(coeffs=coeffs.split(","), scenario=str(scn), out=str(out), progress=False,
-                                   extra_plant_args=extra))
+                                   bundle=bundle))
     if code != 0:
         raise SystemExit(f"bench: sitl run failed: {s.get('error')}")
     return s["run"]
@@ -174,7 +174,7 @@ def main(argv=None) -> int:
     for i in range(a.rounds):
         res["pingpong"].append(pingpong())
         for v, extra in variants.items():
-            r = sitl(scn, coeffs, tmp / f"run_{v}_{i}", extra)
+            r = sitl(scn, coeffs, tmp / f"run_{v}_{i}", bundle=bool(extra))
             res[f"sitl_{v}"].append(r["speed_factor"])
             res[f"plant_only_{v}"].append(plant_only(scn, extra))
         print(f"bench: round {i + 1}/{a.rounds} done", file=sys.stderr, flush=True)

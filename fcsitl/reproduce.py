@@ -70,6 +70,13 @@ NOTES = {
         "the refined mixed-µ upper bound improves) trades that slack for low-frequency gain: RP µ 0.975 / 0.970 at order "
         "6, upper = lower bound. Our controllers are of order 6, not 22 (docs/mu.md §6, §8)."
     ),
+    "di_disturbance": (
+        "The thesis shows no disturbance test for DI. The inversion cancels the plant's stiffness exactly, which "
+        "leaves a closed-loop pole at s = 0; a constant disturbance on the measured rate is integrated by it, and "
+        "the attitude drifts at a constant rate instead of recovering (20 s simulation). DI's nominal and robust "
+        "performance in the sense of ‖[Wp S; Wu K S]‖ are therefore unbounded; only its robust stability (the "
+        "perturbation channels do not excite that pole) is reported."
+    ),
     "lsdp_np": (
         "The LSDP loop is judged in the thesis against W1, not Wp; W1 has no integrator, so |Wp S| is large at "
         "low frequency (Wp(0) = 2850) and ‖[Wp S; Wu K S]‖∞ > 1 for LSDP."
@@ -209,6 +216,8 @@ def _rows_for(method, axis, out, res) -> list[dict]:
         p = res["perturbed"]
         rows.append(_row(method, axis, f"overshoot with wn {p['wn_pct']:+.0f} %, ζ {p['zeta_pct']:+.0f} % [%]", p["attitude"]["overshoot_pct"], note="degradation (figs 8/9)"))
         rows.append(_row(method, axis, "rate tracking error, perturbed [rad/s per rad]", p["rate_tracking_error_max"], note="nominal: < 1e-9"))
+        dd = res["disturbance_drift"]
+        rows.append(_row(method, axis, "0.1 rate-disturbance step: attitude drift [rad/s]", dd["attitude_drift_rad_s"], note="di_disturbance"))
     else:
         rows.append(_row(method, axis, "step overshoot, nominal [%]", res["step"]["overshoot_pct"]))
         rows.append(_row(method, axis, "step settling (2 %), nominal [s]", res["step"]["settling_time_s"]))

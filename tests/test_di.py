@@ -40,3 +40,11 @@ def test_controller_structure(af):
     assert K.D[0, 2] == pytest.approx(1.0 / af.axis("pitch").dc_gain)
     # the controller itself is stable (desired dynamics wd = 50 rad/s, zeta 0.7)
     assert np.all(np.linalg.eigvals(K.A).real < 0)
+
+
+@pytest.mark.parametrize("axis", ["pitch", "roll"])
+def test_rate_disturbance_makes_the_attitude_drift(af, axis):
+    # the inversion's pole at s = 0 integrates a constant disturbance on the measured rate:
+    # after 20 s the attitude is still moving (a finding; the thesis shows no DI disturbance test)
+    d = analyze_di(af.axis(axis))["disturbance_drift"]
+    assert d["attitude_drift_rad_s"] > 0.1 and d["attitude_after_20_s"] > 2.0

@@ -121,8 +121,16 @@ def analyze_di(axis: Axis, duration: float = 1.0) -> dict:
             "max_pole_real": float(np.max(cl.poles().real)),
             "curves": {"t": t, "attitude": att, "rate": rate, "rate_des": rate_des, "u": u},
         }
+    # a constant 0.1 rad/s disturbance on the measured rate: the inversion integrates it (the
+    # loop's pole at s = 0), so the attitude drifts instead of recovering
+    td = np.linspace(0.0, 20.0, 4001)
+    cl = di_closed_loop(axis, nominal_plant(axis))
+    rd = ct.forced_response(cl[:, 1], td, DISTURBANCE * np.ones_like(td))
+    att_d = rd.outputs[0]
+    drift = float((att_d[-1] - att_d[-401]) / (td[-1] - td[-401]))
     return {
         "kind": "di",
+        "disturbance_drift": {"size": DISTURBANCE, "attitude_drift_rad_s": drift, "attitude_after_20_s": float(att_d[-1])},
         "step": {k: runs["nominal"]["attitude"][k] for k in ("overshoot_pct", "settling_time_s", "rise_time_s")},
         "nominal": runs["nominal"],
         "perturbed": runs["perturbed"],

@@ -8,7 +8,6 @@ No assertion depends on timing beyond generous timeouts.
 from __future__ import annotations
 
 import json
-import os
 import signal
 import socket
 import subprocess
@@ -21,7 +20,7 @@ import scipy.signal as sg
 
 from firmware_model.coeffs import validate
 from firmware_model.link import contract
-from firmware_model.testing import FirmwareProcess, Peer, coeff_doc, pi_doc, random_stable_doc
+from firmware_model.testing import FirmwareProcess, Peer, pi_doc, random_stable_doc
 
 mavlink = contract.mavlink
 pytestmark = pytest.mark.timeout(120)

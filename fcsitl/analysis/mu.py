@@ -242,6 +242,23 @@ def det_check(M, Delta) -> float:
     return float(abs(np.linalg.det(np.eye(M.shape[0]) - M @ Delta)))
 
 
+
+def _real_plus_complex_delta(M11, M12, M21, M22, a, q, blocks):
+    """Δ = diag(a q, Δc) for real scalars a·q and the complex performance block that makes
+    I − M Δ singular: Δc = v uᴴ / σ̄ from the SVD of F_u(M, diag(a q)) (rank one, norm 1/σ̄)."""
+    Dr = a * np.diag(q)
+    F = M22 + M21 @ Dr @ np.linalg.solve(np.eye(Dr.shape[0]) - M11 @ Dr, M12)
+    U, sv, Vh = np.linalg.svd(F)
+    Dc = (Vh.conj().T[:, :1] @ U[:, :1].conj().T) / sv[0]
+    parts, k = [], 0
+    for b in blocks:
+        if b.kind == "real":
+            parts.append(np.array([[a * q[k]]]))
+            k += 1
+        else:
+            parts.append(Dc.reshape(b.rows, b.cols))
+    return _assemble(blocks, parts)
+
 def _assemble(blocks, parts) -> np.ndarray:
     """Block-diagonal Δ (Σrows × Σcols) from per-block matrices."""
     nr = sum(b.rows for b in blocks)
@@ -385,7 +402,6 @@ def _polish_real(M, blocks, lower, Delta, n_random=2, rng=None):
     M11, M12 = M[np.ix_(rr, rc)], M[np.ix_(rr, cc)]
     M21, M22 = M[np.ix_(cr, rc)], M[np.ix_(cr, cc)]
     nr = len(real_i)
-    eye = np.eye(nr)
     # α* lies in [1/σ̄(M), 1/σ̄(M22)]: µ ≤ σ̄(M), and q = 0 reaches α = 1/σ̄(M22)
     a_lo = 1.0 / max(np.linalg.norm(M, 2), 1e-300)
     s22 = np.linalg.norm(M22, 2)
@@ -455,19 +471,7 @@ def _polish_real(M, blocks, lower, Delta, n_random=2, rng=None):
             best_a, best_q = float(res.fun), np.clip(res.x, -1, 1)
     if not np.isfinite(best_a):
         return lower, Delta
-    a = best_a
-    Dr = a * np.diag(best_q)
-    F = M22 + M21 @ Dr @ np.linalg.solve(eye - M11 @ Dr, M12)
-    U, s, Vh = np.linalg.svd(F)
-    Dc = (Vh.conj().T[:, :1] @ U[:, :1].conj().T) / s[0]
-    parts, k = [], 0
-    for b in blocks:
-        if b.kind == "real":
-            parts.append(np.array([[a * best_q[k]]]))
-            k += 1
-        else:
-            parts.append(Dc.reshape(b.rows, b.cols))
-    D = _assemble(blocks, parts)
+    D = _real_plus_complex_delta(M11, M12, M21, M22, best_a, best_q, blocks)
     return _structured_norm_inv(D, blocks), D
 
 
@@ -569,22 +573,10 @@ def vertex_lower_batch(Mf, blocks, n_scan: int = 40, n_bisect: int = 40, tol: fl
         alpha = hi
         cand = np.where(anyhit & np.isfinite(gain(alpha[None, :])[0]), 1.0 / alpha, 0.0)
         for f in np.flatnonzero(cand > best * (1 + 1e-12)):
-            a = alpha[f]
-            Dr = a * np.diag(q)
             try:
-                F = M22[f] + M21[f] @ Dr @ np.linalg.solve(np.eye(nr) - M11[f] @ Dr, M12[f])
+                D = _real_plus_complex_delta(M11[f], M12[f], M21[f], M22[f], alpha[f], q, blocks)
             except np.linalg.LinAlgError:
                 continue
-            U, sv, Vh = np.linalg.svd(F)
-            Dc = (Vh.conj().T[:, :1] @ U[:, :1].conj().T) / sv[0]
-            parts, kk = [], 0
-            for b in blocks:
-                if b.kind == "real":
-                    parts.append(np.array([[a * q[kk]]]))
-                    kk += 1
-                else:
-                    parts.append(Dc.reshape(b.rows, b.cols))
-            D = _assemble(blocks, parts)
             if _valid(Mf[f], D, tol):
                 best[f], bestD[f] = _structured_norm_inv(D, blocks), D
     return best, bestD

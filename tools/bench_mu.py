@@ -65,6 +65,8 @@ def main(argv=None):
     ap.add_argument("--n-freq", type=int, default=400)
     ap.add_argument("--repeat", type=int, default=3)
     ap.add_argument("--dk", action="store_true", help="also time dk_iteration for the axis")
+    ap.add_argument("--polish", action="store_true",
+                    help="with --dk: time dk_iteration(polish=True), what `fcsitl design --method mu` runs")
     a = ap.parse_args(argv)
     axis = load_airframe().axis(a.axis)
     K = hinf_controller(axis)
@@ -84,13 +86,18 @@ def main(argv=None):
 
         P = generalized_plant(axis)
         t = time.perf_counter()
-        Kmu, info = dk_iteration(P)
+        Kmu, info = dk_iteration(P, polish=a.polish)
         tdk = time.perf_counter() - t
         it = info["iterations"][info["best_iteration"] - 1]
-        print(f"  dk_iteration ({info['mode']}): {tdk:7.2f} s, {len(info['iterations'])} iterations, best #{info['best_iteration']}: "
-              f"order {Kmu.nstates}, peak µ {it['peak_mu']:.4f} (mixed {it['peak_mu_mixed']:.4f})   "
+        print(f"  dk_iteration ({info['mode']}{', polish' if a.polish else ''}): {tdk:7.2f} s, "
+              f"{len(info['iterations'])} iterations, best #{info['best_iteration']}: "
+              f"D-K peak µ {it['peak_mu']:.4f} (mixed {it['peak_mu_mixed']:.4f})   "
               f"(target < 60 s: {'met' if tdk < 60 else 'NOT met'}); "
               f"ratio to the baseline loop: {tdk / tb:.1f}")
+        if a.polish:
+            r = robust_analysis(axis, Kmu, n_freq=a.n_freq)
+            print(f"  returned controller: order {Kmu.nstates}, RP µ {r['rp']['upper']:.5f} "
+                  f"(polish {'accepted' if info['polish'].get('accepted') else 'rejected'})")
 
 
 if __name__ == "__main__":

@@ -480,11 +480,16 @@ class Simulator:
                 node.send_status(k, servo.positions(core.model))
             if cfg.progress:
                 self._progress(k, t_start, last)
+        self._finish_stats(t_start, cpu0)
+        return EXIT_OK
+
+    def _finish_stats(self, t_start: float, cpu0: float) -> None:
+        """Run figures of a flight flown to its end."""
+        st, core = self.stats, self.core
         st.cycles = core.n
         st.sim_s = core.n / core.rate_hz
         st.wall_s = time.perf_counter() - t_start
         st.cpu_s = time.process_time() - cpu0
-        return EXIT_OK
 
     def _run_realtime(self) -> int:
         core, cfg, st = self.core, self.cfg, self.stats
@@ -565,10 +570,7 @@ class Simulator:
                 return EXIT_FIRMWARE_LOST
             if cfg.progress:
                 self._progress(k, t_start, last)
-        st.cycles = core.n
-        st.sim_s = core.n / core.rate_hz
-        st.wall_s = time.perf_counter() - t_start
-        st.cpu_s = time.process_time() - cpu0
+        self._finish_stats(t_start, cpu0)
         return EXIT_OK
 
     def _drain(self):

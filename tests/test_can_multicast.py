@@ -14,7 +14,6 @@ import socket
 import subprocess
 import sys
 import time
-import uuid
 
 import can
 import pytest
@@ -22,47 +21,17 @@ import pytest
 from firmware_model.link import can_bus
 from firmware_model.link import dronecan_codec as dc
 from firmware_model.link.can_bus import ActuatorBusMaster
+from sitl_helpers import free_udp_port, multicast_unavailable
 
 ROOT = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
 CYCLES = 200
 DT = 1 / 64
 
 
-def _free_udp_port() -> int:
-    with socket.socket(socket.AF_INET, socket.SOCK_DGRAM) as s:
-        s.bind(("127.0.0.1", 0))
-        return s.getsockname()[1]
-
-
-def _multicast_unavailable(spec: str) -> str | None:
-    """None if two loopback-pinned udp_multicast buses can talk, else the reason."""
-    try:
-        a = can_bus.open_bus(spec)
-    except can.CanError as e:
-        return f"udp_multicast cannot be opened here: {e}"
-    try:
-        b = can_bus.open_bus(spec)
-        try:
-            token = uuid.uuid4().bytes[:8]
-            a.send(can.Message(arbitration_id=0x1ABCDE, is_extended_id=True, data=token))
-            deadline = time.monotonic() + 2.0
-            while time.monotonic() < deadline:
-                m = b.recv(0.2)
-                if m is not None and bytes(m.data) == token:
-                    return None
-            return "multicast on loopback delivers nothing in this sandbox"
-        finally:
-            b.shutdown()
-    except can.CanError as e:
-        return f"udp_multicast cannot be opened here: {e}"
-    finally:
-        a.shutdown()
-
-
 @pytest.fixture
 def spec():
-    s = f"udp_multicast::{_free_udp_port()}"
-    reason = _multicast_unavailable(s)
+    s = f"udp_multicast::{free_udp_port()}"
+    reason = multicast_unavailable(s)
     if reason:
         pytest.skip(reason)
     return s

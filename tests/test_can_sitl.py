@@ -8,14 +8,6 @@ as it is complete, so a long wait costs nothing when nothing is lost.
 
 from __future__ import annotations
 
-import json
-import os
-import socket
-import subprocess
-import sys
-import time
-import uuid
-
 import can
 import numpy as np
 import pytest
@@ -26,8 +18,8 @@ from fcsitl.airframe import load_airframe
 from fcsitl.plant.core import read_csv
 from fcsitl.sitl.crosscheck import closed_loop_impulses
 from firmware_model import coeffs as schema
-from firmware_model.link import can_bus
 from firmware_model.link import dronecan_codec as dc
+from sitl_helpers import assert_no_orphans, multicast_unavailable, sitl
 
 SCN = """
 [scenario]
@@ -51,56 +43,7 @@ amplitude = -0.08
 """
 
 
-def _multicast_unavailable() -> str | None:
-    with socket.socket(socket.AF_INET, socket.SOCK_DGRAM) as s:
-        s.bind(("127.0.0.1", 0))
-        spec = f"udp_multicast::{s.getsockname()[1]}"
-    try:
-        a = can_bus.open_bus(spec)
-    except can.CanError as e:
-        return f"udp_multicast cannot be opened here: {e}"
-    try:
-        b = can_bus.open_bus(spec)
-        try:
-            token = uuid.uuid4().bytes[:8]
-            a.send(can.Message(arbitration_id=0x1ABCDE, is_extended_id=True, data=token))
-            deadline = time.monotonic() + 2.0
-            while time.monotonic() < deadline:
-                m = b.recv(0.2)
-                if m is not None and bytes(m.data) == token:
-                    return None
-            return "multicast on loopback delivers nothing in this sandbox"
-        finally:
-            b.shutdown()
-    finally:
-        a.shutdown()
-
-
-pytestmark = pytest.mark.skipif(bool(_multicast_unavailable()), reason="udp_multicast unavailable")
-
-
-def sitl(*args, timeout=120):
-    argv = [sys.executable, "-m", "fcsitl", "sitl", "--quiet", "--json", *map(str, args)]
-    p = subprocess.run(argv, capture_output=True, text=True, timeout=timeout)
-    summary = json.loads(p.stdout) if p.stdout.strip().startswith("{") else None
-    return p.returncode, summary, p.stderr
-
-
-def gone(pid: int) -> bool:
-    try:
-        os.kill(pid, 0)
-    except ProcessLookupError:
-        return True
-    try:
-        with open(f"/proc/{pid}/stat") as f:
-            return f.read().split(")")[-1].split()[0] == "Z"
-    except OSError:
-        return True
-
-
-def assert_no_orphans(summary):
-    for name, info in summary.get("processes", {}).items():
-        assert gone(info["pid"]), f"{name} (pid {info['pid']}) still running"
+pytestmark = pytest.mark.skipif(bool(multicast_unavailable()), reason="udp_multicast unavailable")
 
 
 @pytest.fixture(scope="module")

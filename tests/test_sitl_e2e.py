@@ -25,6 +25,7 @@ from fcsitl.plant.core import read_csv  # noqa: E402
 from fcsitl.sitl.crosscheck import linear_rate_response  # noqa: E402
 from fcsitl.sitl.scenario import loads_scenario, setpoint_table  # noqa: E402
 from firmware_model import coeffs as schema  # noqa: E402
+from sitl_helpers import assert_no_orphans, sitl  # noqa: E402
 
 SHORT = """
 [scenario]
@@ -75,31 +76,6 @@ def coeffs(tmp_path_factory):
 
     files = default_coefficient_files(tmp_path_factory.mktemp("coeffs"))
     return f"{files['pitch']},{files['roll']}"
-
-
-def sitl(*args, timeout=120):
-    argv = [sys.executable, "-m", "fcsitl", "sitl", "--quiet", "--json", *map(str, args)]
-    p = subprocess.run(argv, capture_output=True, text=True, timeout=timeout)
-    summary = json.loads(p.stdout) if p.stdout.strip().startswith("{") else None
-    return p.returncode, summary, p.stderr
-
-
-def gone(pid: int) -> bool:
-    try:
-        os.kill(pid, 0)
-    except ProcessLookupError:
-        return True
-    # a zombie not yet reaped by a dead parent still answers kill(0); check its state
-    try:
-        with open(f"/proc/{pid}/stat") as f:
-            return f.read().split(")")[-1].split()[0] == "Z"
-    except OSError:
-        return True
-
-
-def assert_no_orphans(summary):
-    for name, info in summary.get("processes", {}).items():
-        assert gone(info["pid"]), f"{name} (pid {info['pid']}) still running"
 
 
 def tlog_counts(path):
@@ -195,19 +171,21 @@ def test_packet_loss_completes_and_is_counted(tmp_path, coeffs):
     assert_no_orphans(s)
 
 
-def test_plant_killed_mid_flight_fails_safe_and_is_reported(tmp_path, coeffs):
+def kill_mid_flight(tmp_path, coeffs, started: str):
+    """Fly a long scenario, SIGKILL the process whose start line contains ``started`` once the
+    flight is under way, and return (sitl exit code, its stderr after the kill, output dir, pid)."""
     out = tmp_path / "run"
     argv = [sys.executable, "-m", "fcsitl", "sitl", "--coeffs", coeffs, "--out", str(out),
             "--scenario", str(scenario(tmp_path, dur=120.0))]
     p = subprocess.Popen(argv, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
-    plant_pid = None
+    pid = None
     try:
         deadline = time.monotonic() + 60
         for line in p.stderr:
-            if "started plant simulator (pid" in line:
-                plant_pid = int(line.split("pid")[1].strip(" )\n"))
-            if plant_pid and line.startswith("plant: t ="):  # the flight is under way
-                os.kill(plant_pid, signal.SIGKILL)
+            if started in line:
+                pid = int(line.split("pid")[1].strip(" )\n"))
+            if pid and line.startswith("plant: t ="):  # the flight is under way
+                os.kill(pid, signal.SIGKILL)
                 break
             assert time.monotonic() < deadline
         _, rest = p.communicate(timeout=60)
@@ -215,8 +193,13 @@ def test_plant_killed_mid_flight_fails_safe_and_is_reported(tmp_path, coeffs):
         if p.poll() is None:
             p.kill()
             p.wait()
-    assert plant_pid is not None
-    assert p.returncode == 1
+    assert pid is not None
+    return p.returncode, rest, out, pid
+
+
+def test_plant_killed_mid_flight_fails_safe_and_is_reported(tmp_path, coeffs):
+    code, rest, out, _ = kill_mid_flight(tmp_path, coeffs, "started plant simulator (pid")
+    assert code == 1
     assert "plant simulator died with exit code -9" in rest
     assert "firmware entered its link-loss failsafe" in rest
     s = json.loads((out / "summary.json").read_text())
@@ -226,26 +209,8 @@ def test_plant_killed_mid_flight_fails_safe_and_is_reported(tmp_path, coeffs):
 
 
 def test_firmware_killed_mid_flight_is_reported(tmp_path, coeffs):
-    out = tmp_path / "run"
-    argv = [sys.executable, "-m", "fcsitl", "sitl", "--coeffs", coeffs, "--out", str(out),
-            "--scenario", str(scenario(tmp_path, dur=120.0))]
-    p = subprocess.Popen(argv, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
-    fw_pid = None
-    try:
-        deadline = time.monotonic() + 60
-        for line in p.stderr:
-            if "started firmware (pid" in line:
-                fw_pid = int(line.split("pid")[1].strip(" )\n"))
-            if fw_pid and line.startswith("plant: t ="):
-                os.kill(fw_pid, signal.SIGKILL)
-                break
-            assert time.monotonic() < deadline
-        _, rest = p.communicate(timeout=60)
-    finally:
-        if p.poll() is None:
-            p.kill()
-            p.wait()
-    assert p.returncode == 1
+    code, rest, out, _ = kill_mid_flight(tmp_path, coeffs, "started firmware (pid")
+    assert code == 1
     assert "firmware died with exit code -9 during the flight" in rest
     s = json.loads((out / "summary.json").read_text())
     assert not s["ok"] and s["processes"]["firmware"]["exit_code"] == -9

@@ -1,0 +1,74 @@
+"""Helpers shared by the process-level tests (imported by test files; pytest puts tests/ on the path)."""
+
+from __future__ import annotations
+
+import json
+import os
+import socket
+import subprocess
+import sys
+import time
+import uuid
+
+
+def free_udp_port() -> int:
+    with socket.socket(socket.AF_INET, socket.SOCK_DGRAM) as s:
+        s.bind(("127.0.0.1", 0))
+        return s.getsockname()[1]
+
+
+def sitl(*args, timeout=120):
+    """Run ``fcsitl sitl --quiet --json ARGS``; return (exit code, summary or None, stderr)."""
+    argv = [sys.executable, "-m", "fcsitl", "sitl", "--quiet", "--json", *map(str, args)]
+    p = subprocess.run(argv, capture_output=True, text=True, timeout=timeout)
+    summary = json.loads(p.stdout) if p.stdout.strip().startswith("{") else None
+    return p.returncode, summary, p.stderr
+
+
+def gone(pid: int) -> bool:
+    try:
+        os.kill(pid, 0)
+    except ProcessLookupError:
+        return True
+    # a zombie not yet reaped by a dead parent still answers kill(0); check its state
+    try:
+        with open(f"/proc/{pid}/stat") as f:
+            return f.read().split(")")[-1].split()[0] == "Z"
+    except OSError:
+        return True
+
+
+def assert_no_orphans(summary):
+    for name, info in summary.get("processes", {}).items():
+        assert gone(info["pid"]), f"{name} (pid {info['pid']}) still running"
+
+
+def multicast_unavailable(spec: str | None = None) -> str | None:
+    """None if two loopback-pinned udp_multicast buses can talk (on ``spec``, default a free
+    port), else the reason."""
+    import can
+
+    from firmware_model.link import can_bus
+
+    spec = spec or f"udp_multicast::{free_udp_port()}"
+    try:
+        a = can_bus.open_bus(spec)
+    except can.CanError as e:
+        return f"udp_multicast cannot be opened here: {e}"
+    try:
+        b = can_bus.open_bus(spec)
+        try:
+            token = uuid.uuid4().bytes[:8]
+            a.send(can.Message(arbitration_id=0x1ABCDE, is_extended_id=True, data=token))
+            deadline = time.monotonic() + 2.0
+            while time.monotonic() < deadline:
+                m = b.recv(0.2)
+                if m is not None and bytes(m.data) == token:
+                    return None
+            return "multicast on loopback delivers nothing in this sandbox"
+        finally:
+            b.shutdown()
+    except can.CanError as e:
+        return f"udp_multicast cannot be opened here: {e}"
+    finally:
+        a.shutdown()

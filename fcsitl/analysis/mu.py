@@ -243,6 +243,18 @@ def det_check(M, Delta) -> float:
 
 
 
+
+def _real_complex_indices(blocks, real_i, ci):
+    """Row/column indices of M for the real scalar blocks ``real_i`` and the complex block ``ci``
+    (M is Σcols × Σrows: block i's rows of M are its Δ columns and vice versa)."""
+    rows = np.cumsum([0] + [b.cols for b in blocks])
+    cols = np.cumsum([0] + [b.rows for b in blocks])
+    rr = np.array([rows[i] for i in real_i])
+    rc = np.array([cols[i] for i in real_i])
+    cr = np.arange(rows[ci], rows[ci + 1])
+    cc = np.arange(cols[ci], cols[ci + 1])
+    return rr, rc, cr, cc
+
 def _real_plus_complex_delta(M11, M12, M21, M22, a, q, blocks):
     """Δ = diag(a q, Δc) for real scalars a·q and the complex performance block that makes
     I − M Δ singular: Δc = v uᴴ / σ̄ from the SVD of F_u(M, diag(a q)) (rank one, norm 1/σ̄)."""
@@ -392,13 +404,7 @@ def _polish_real(M, blocks, lower, Delta, n_random=2, rng=None):
     cplx_i = [i for i, b in enumerate(blocks) if b.kind != "real"]
     if len(cplx_i) != 1 or not real_i or len(real_i) > 6:
         return lower, Delta
-    rows = np.cumsum([0] + [b.cols for b in blocks])
-    cols = np.cumsum([0] + [b.rows for b in blocks])
-    rr = np.array([rows[i] for i in real_i])
-    rc = np.array([cols[i] for i in real_i])
-    ci = cplx_i[0]
-    cr = np.arange(rows[ci], rows[ci + 1])
-    cc = np.arange(cols[ci], cols[ci + 1])
+    rr, rc, cr, cc = _real_complex_indices(blocks, real_i, cplx_i[0])
     M11, M12 = M[np.ix_(rr, rc)], M[np.ix_(rr, cc)]
     M21, M22 = M[np.ix_(cr, rc)], M[np.ix_(cr, cc)]
     nr = len(real_i)
@@ -448,7 +454,7 @@ def _polish_real(M, blocks, lower, Delta, n_random=2, rng=None):
     rng = rng or np.random.default_rng(0)
     starts = []
     if Delta is not None:
-        dq = np.array([Delta[cols[i], rows[i]].real for i in real_i])
+        dq = np.array([Delta[c, r].real for r, c in zip(rr, rc)])
         if np.max(np.abs(dq)) > 0:
             starts.append(dq / np.max(np.abs(dq)))
     if nr <= 4:
@@ -522,13 +528,7 @@ def vertex_lower_batch(Mf, blocks, n_scan: int = 40, n_bisect: int = 40, tol: fl
     bestD = np.zeros((nf, nrow, ncol), dtype=complex)
     if len(cplx_i) != 1 or not real_i or len(real_i) > 4:
         return best, bestD
-    rows = np.cumsum([0] + [b.cols for b in blocks])
-    cols = np.cumsum([0] + [b.rows for b in blocks])
-    rr = np.array([rows[i] for i in real_i])
-    rc = np.array([cols[i] for i in real_i])
-    ci = cplx_i[0]
-    cr = np.arange(rows[ci], rows[ci + 1])
-    cc = np.arange(cols[ci], cols[ci + 1])
+    rr, rc, cr, cc = _real_complex_indices(blocks, real_i, cplx_i[0])
     M11 = Mf[:, rr][:, :, rc]
     M12 = Mf[:, rr][:, :, cc]
     M21 = Mf[:, cr][:, :, rc]

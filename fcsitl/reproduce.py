@@ -8,6 +8,7 @@ from __future__ import annotations
 
 import dataclasses
 import math
+import time
 from collections.abc import Callable
 
 import control as ct
@@ -19,6 +20,7 @@ from .airframe import Airframe, load_airframe
 from .analysis.summary import analyze_controller
 from .design.pipeline import METHODS, design
 from .thesis import CONTROLLERS, REFERENCE
+from .workers import PriorityPool
 
 #: explanations of differences we found and can show evidence for
 NOTES = {
@@ -154,22 +156,51 @@ def plain_arrays(obj):
     return obj
 
 
+#: priority of one method × axis job (design + analysis) in the pool: the longest first
+#: (µ-synthesis is one to two orders of magnitude longer than the rest), every job before the
+#: coupled pair analyses and the figures (:data:`PAIR_PRIORITY`, :data:`PLOT_PRIORITY`)
+JOB_PRIORITY = {"mu": 100.0, "hinf": 3.0, "lsdp": 3.0, "di": 2.0}
+
+
 def _design_and_analyze(method: str, axis: str, af: Airframe, robust: bool):
     """One method × axis: design and analysis (the unit of work :func:`reproduce` distributes).
 
-    Returns ``(outcome, analysis, None)``, or ``(None, None, reason)`` when the optional µ
-    method is not available. The outcome's controller travels as its ``(A, B, C, D)``
-    matrices (python-control systems do not pickle).
+    Returns ``(outcome, analysis, None, seconds)``, or ``(None, None, reason, seconds)`` when
+    the optional µ method is not available; ``seconds`` = ``{"design": ..., "analysis": ...}``
+    [s, wall, in the process that ran the job]. The outcome's controller travels as its
+    ``(A, B, C, D)`` matrices (python-control systems do not pickle).
     """
+    t0 = time.perf_counter()
     try:
         out = design(method, axis, airframe=af, progress=None)
     except Exception as e:  # a missing optional method is reported, not fatal
         if method == "mu":
-            return None, None, str(e)
+            return None, None, str(e), {"design": time.perf_counter() - t0}
         raise
+    t1 = time.perf_counter()
     res = plain_arrays(analyze_controller(af.axis(axis), out.K, method, robust=robust))
     K = ct.ss(out.K)
-    return dataclasses.replace(out, K=tuple(np.asarray(X, float) for X in (K.A, K.B, K.C, K.D))), res, None
+    seconds = {"design": t1 - t0, "analysis": time.perf_counter() - t1}
+    return dataclasses.replace(out, K=tuple(np.asarray(X, float) for X in (K.A, K.B, K.C, K.D))), res, None, seconds
+
+
+def _pair_analysis(af: Airframe, docs: list[dict]):
+    """One method's pair on the coupled rotor plant (the unit :func:`reproduce` distributes):
+    ``(result, seconds)``; the same call as :func:`fcsitl.analysis.coupled.method_comparison`'s."""
+    from firmware_model import coeffs as schema
+
+    from .analysis.coupled import analyze_pair
+
+    t0 = time.perf_counter()
+    res = plain_arrays(analyze_pair(af, [schema.validate(d) for d in docs], mu=False, steps=True))
+    return res, time.perf_counter() - t0
+
+
+#: task priorities in the shared pool (higher first among the ready ones): the numbers before
+#: the figures, and a pair's coupled analysis (which a figure waits for) before any figure
+PAIR_PRIORITY = 1.0
+PLOT_PRIORITY = 0.5
+PAIR_PLOT_PRIORITY = 0.4
 
 
 def reproduce(
@@ -179,6 +210,9 @@ def reproduce(
     robust: bool = True,
     progress: Callable[[str], None] | None = None,
     jobs: int = 1,
+    pool: PriorityPool | None = None,
+    on_controller: Callable[[str, str, dict, dict], None] | None = None,
+    on_pair: Callable[[str, dict], None] | None = None,
 ) -> dict:
     """Design and analyze every method × axis; return ``{"rows": [...], "results": {...}}``.
 
@@ -191,30 +225,68 @@ def reproduce(
     progress : callable, optional
         Called with one line per finished step.
     jobs : int
-        Worker processes (``concurrent.futures``): the method × axis jobs are independent and
-        deterministic, so the result is the same for any ``jobs``; µ-synthesis goes first (it is
-        the longest). 1: in this process.
+        Worker processes when no ``pool`` is given: the method × axis jobs are independent and
+        deterministic, so the result is the same for any ``jobs``; the longest (µ-synthesis)
+        start first, and each method's coupled-rotor pair analysis starts as soon as both its
+        axes are designed. 1: in this process.
+    pool : PriorityPool, optional
+        Run the jobs there instead (the caller's pool, shared with the tasks ``on_controller``
+        and ``on_pair`` submit, e.g. the figures, at a lower priority); not shut down here.
+    on_controller : callable(method, axis, document, analysis), optional
+        Called in this process as soon as one controller's design and analysis are done.
+    on_pair : callable(method, result), optional
+        Called in this process as soon as one method's coupled-rotor pair analysis is done.
+
+    Returns
+    -------
+    dict
+        ``rows``, ``results``, ``airframe``, ``notes``, ``coupled`` (the methods with both
+        axes) and ``timing``: per job ``design_s`` and ``analysis_s`` (in its process) and
+        ``done_s`` (since the start), per pair ``analysis_s`` and ``done_s``, and ``total_s``
+        [s, wall].
     """
     af = airframe if isinstance(airframe, Airframe) else load_airframe(airframe)
     say = progress or (lambda s: None)
     tasks = [(method, axis) for method in methods for axis in AXES]
+    t_start = time.perf_counter()
+    own = pool is None
+    workers = pool if pool is not None else PriorityPool(min(jobs, len(tasks)))
+    inline = workers.workers <= 1
     done: dict = {}
-    if jobs <= 1 or len(tasks) <= 1:
-        for method, axis in tasks:
-            say(f"[{method} {axis}] design and analysis")
-            done[method, axis] = _design_and_analyze(method, axis, af, robust)
-    else:
-        import concurrent.futures as cf
-        import multiprocessing as mp
-
-        ctx = mp.get_context("fork") if "fork" in mp.get_all_start_methods() else None
-        order = sorted(tasks, key=lambda t: t[0] != "mu")  # the longest jobs first
-        with cf.ProcessPoolExecutor(max_workers=min(jobs, len(tasks)), mp_context=ctx) as pool:
-            futures = {pool.submit(_design_and_analyze, m, a, af, robust): (m, a) for m, a in order}
-            for f in cf.as_completed(futures):
-                m, a = futures[f]
-                done[m, a] = f.result()
-                say(f"[{m} {a}] design and analysis done")
+    pairs: dict = {}
+    timing: dict = {"jobs": {}, "pairs": {}}
+    pending: dict = {}
+    try:
+        for m, a in tasks:
+            if inline:
+                say(f"[{m} {a}] design and analysis")
+            f = workers.submit(JOB_PRIORITY.get(m, 2.0), _design_and_analyze, m, a, af, robust)
+            pending[f] = ("job", m, a)
+        while pending:
+            for f in sorted(workers.wait(pending), key=lambda f: pending[f][1:]):
+                kind, m, a = pending.pop(f)
+                now = time.perf_counter() - t_start
+                if kind == "pair":
+                    pairs[m], seconds = f.result()
+                    timing["pairs"][m] = {"analysis_s": seconds, "done_s": now}
+                    if on_pair is not None:
+                        on_pair(m, pairs[m])
+                    continue
+                out, res, reason, seconds = f.result()
+                done[m, a] = (out, res, reason)
+                timing["jobs"][f"{m} {a}"] = {**{f"{k}_s": v for k, v in seconds.items()}, "done_s": now}
+                if not inline:
+                    say(f"[{m} {a}] design and analysis done")
+                if out is not None and on_controller is not None:
+                    on_controller(m, a, out.doc, res)
+                both = [done.get((m, x)) for x in AXES]
+                if all(b is not None and b[0] is not None for b in both):
+                    say(f"[{m} pair] coupled rotor plant: margins and limits")
+                    docs = [b[0].doc for b in both if b is not None]
+                    pending[workers.submit(PAIR_PRIORITY, _pair_analysis, af, docs)] = ("pair", m, "")
+    finally:
+        if own:
+            workers.shutdown(cancel=bool(pending))
     rows: list[dict] = []
     results: dict = {}
     for method, axis in tasks:
@@ -226,19 +298,11 @@ def reproduce(
         results[(method, axis)] = {"outcome": out, "analysis": res}
         rows.extend(_rows_for(method, axis, out, res))
     rep = {"rows": rows, "results": results, "airframe": af.name, "notes": NOTES}
-    # beyond the design model: each pair on the coupled rotor plant (docs/plant.md)
-    from firmware_model import coeffs as schema
-
-    from .analysis.coupled import method_comparison
-
-    pairs = {
-        m: [schema.validate(results[(m, a)]["outcome"].doc) for a in AXES]
-        for m in methods
-        if all((m, a) in results for a in AXES)
-    }
+    # beyond the design model: each pair on the coupled rotor plant (docs/plant.md), in methods order
     if pairs:
-        say("coupled rotor plant: each pair's margins and limits")
-        rep["coupled"] = method_comparison(af, pairs)
+        rep["coupled"] = {m: pairs[m] for m in methods if m in pairs}
+    timing["total_s"] = time.perf_counter() - t_start
+    rep["timing"] = timing
     return rep
 
 

@@ -85,3 +85,23 @@ def test_cli_reproduce_with_workers(tmp_path, capsys):
     ]
     assert main(["reproduce", "--methods", "di", "--jobs", "0", "--out", str(tmp_path), "-q"]) == 2  # user mistake
     assert "--jobs must be at least 1" in capsys.readouterr().err
+
+
+def test_cli_json_reports_the_phases(tmp_path, capsys):
+    import json
+
+    from fcsitl.cli.main import main
+
+    assert (
+        main(["reproduce", "--methods", "di", "--jobs", "2", "--no-plots", "--out", str(tmp_path), "-q", "--json"]) == 0
+    )
+    out = json.loads(capsys.readouterr().out)
+    ph = out["phases"]
+    assert out["figures"] == [] and ph["workers"] == 2
+    assert set(ph["jobs"]) == {"di pitch", "di roll"} and set(ph["pairs"]) == {"di"}
+    for job in ph["jobs"].values():
+        assert job["design_s"] >= 0 and job["analysis_s"] > 0 and 0 < job["done_s"] <= ph["numbers_s"]
+    # the pair waits for both axes' jobs
+    assert ph["pairs"]["di"]["done_s"] >= max(j["done_s"] for j in ph["jobs"].values())
+    parts = ph["numbers_s"] + ph["figures_after_numbers_s"] + ph["report_s"]
+    assert parts == pytest.approx(ph["total_s"], abs=1e-6) and out["wall_seconds"] == ph["total_s"]

@@ -16,6 +16,12 @@ Design every controller of the thesis (H∞, LSDP, DI, µ) for both axes, analyz
 a comparison table thesis-vs-ours (thesis-comparison.md) with the figures into --out. This is the
 command a reader of the thesis runs first.
 
+The work runs in one pool of --jobs worker processes: the designs longest first (µ-synthesis),
+each method's coupled-rotor analysis as soon as both its axes are designed, each figure as soon
+as its numbers are in (after every number still to compute). --json reports where the time went
+under "phases": the numbers, the figures after them, the report [s, wall], and per job its design
+and analysis time and when it was done.
+
 examples:
   fcsitl reproduce                       # into ./reproduce/
   fcsitl reproduce --out docs            # refresh docs/thesis-comparison.md and docs/figures/
@@ -65,21 +71,16 @@ def _plots_of(item) -> list[str]:
     return write_plots(analysis, method, axis, folder, source=source, limits=limits)
 
 
-def _write_all_plots(results: dict, folder: Path, jobs: int) -> list[str]:
-    """Every controller's figures (in ``jobs`` worker processes when > 1), in results order."""
-    items = [(method, axis, r["analysis"], r["outcome"].doc, folder) for (method, axis), r in results.items()]
-    if jobs <= 1 or len(items) <= 1:
-        return [f for it in items for f in _plots_of(it)]
-    import concurrent.futures as cf
-    import multiprocessing as mp
+def _pair_figures(res: dict, folder: Path, tag: str) -> list[str]:
+    """One method pair's coupled-rotor figures (a task for the worker pool)."""
+    from ..analysis.coupled import write_figures
 
-    ctx = mp.get_context("fork") if "fork" in mp.get_all_start_methods() else None
-    with cf.ProcessPoolExecutor(max_workers=min(jobs, len(items)), mp_context=ctx) as pool:
-        return [f for figs in pool.map(_plots_of, items) for f in figs]
+    return write_figures(res, folder, tag=tag)
 
 
 def run(args) -> int:
-    from ..reproduce import markdown, reproduce
+    from ..reproduce import PAIR_PLOT_PRIORITY, PLOT_PRIORITY, markdown, reproduce
+    from ..workers import PriorityPool
 
     say = progress(args.quiet)
     methods = tuple(m.strip() for m in args.methods.split(",") if m.strip())
@@ -90,27 +91,65 @@ def run(args) -> int:
     if jobs < 1:
         raise FcsitlError(f"--jobs must be at least 1, got {jobs}")
     t0 = time.perf_counter()
-    rep = reproduce(args.airframe, methods, robust=not args.no_robust, progress=say, jobs=jobs)
     out = Path(args.out)
     out.mkdir(parents=True, exist_ok=True)
-    figs: list[str] = []
-    if not args.no_plots:
-        figs = _write_all_plots(rep["results"], out / "figures", jobs)
-        if rep.get("coupled"):
-            from ..analysis.coupled import write_figures
+    folder = out / "figures"
+    plots: dict = {}  # (method, axis) -> future of its figures
+    pair_plots: dict = {}  # method -> future of its pair's figures
+    # one pool for everything: each controller's figures are drawn as soon as its analysis is in,
+    # each pair's as soon as its coupled analysis is, while the longer designs still run
+    with PriorityPool(jobs) as pool:
 
-            rep["coupled_figures"] = {
-                m: write_figures(r, out / "figures", tag=f"{m}_pair") for m, r in rep["coupled"].items()
-            }
+        def on_controller(method, axis, doc, analysis):
+            if not args.no_plots:
+                plots[method, axis] = pool.submit(PLOT_PRIORITY, _plots_of, (method, axis, analysis, doc, folder))
+
+        def on_pair(method, res):
+            if not args.no_plots:
+                pair_plots[method] = pool.submit(PAIR_PLOT_PRIORITY, _pair_figures, res, folder, f"{method}_pair")
+
+        rep = reproduce(
+            args.airframe,
+            methods,
+            robust=not args.no_robust,
+            progress=say,
+            pool=pool,
+            on_controller=on_controller,
+            on_pair=on_pair,
+        )
+        t_numbers = time.perf_counter() - t0
+        pool.wait([*plots.values(), *pair_plots.values()], every=True)
+        figs = [f for key in rep["results"] for f in plots[key].result()] if plots else []
+        if pair_plots:
+            rep["coupled_figures"] = {m: pair_plots[m].result() for m in rep.get("coupled", {})}
             figs += [f for v in rep["coupled_figures"].values() for f in v]
+    t_figures = time.perf_counter() - t0
     md = out / "thesis-comparison.md"
     cmd = "fcsitl reproduce" + (f" --out {args.out}" if args.out != "reproduce" else "")
     md.write_text(markdown(rep, cmd))
     elapsed = time.perf_counter() - t0
     say(f"wrote {md} and {len(figs)} figure(s) in {elapsed:.1f} s")
     n_diff = sum(r["status"] == "differs" for r in rep["rows"])
+    phases = {
+        "numbers_s": t_numbers,
+        "figures_after_numbers_s": t_figures - t_numbers,
+        "report_s": elapsed - t_figures,
+        "total_s": elapsed,
+        "workers": jobs,
+        "jobs": rep["timing"]["jobs"],
+        "pairs": rep["timing"]["pairs"],
+    }
     if args.json:
-        print_json({"table": str(md), "figures": figs, "rows": rep["rows"], "wall_seconds": elapsed, "differs": n_diff})
+        print_json(
+            {
+                "table": str(md),
+                "figures": figs,
+                "rows": rep["rows"],
+                "wall_seconds": elapsed,
+                "phases": phases,
+                "differs": n_diff,
+            }
+        )
     else:
         print(
             f"{md}: {len(rep['rows'])} rows, {sum(r['status'] == 'match' for r in rep['rows'])} match, {n_diff} differ (explained in the notes)"

@@ -162,3 +162,91 @@ def test_batched_fit_jacobian_is_scipys_two_point_jacobian():
             np.testing.assert_array_equal(_logmag_params(p[None, :], w, n)[0], _logmag_params(p, w, n))
             J = _fd_jacobian(lambda X, n=n, ld=ld, sw=sw: sw * (_logmag_params(X, w, n) - ld), p, f(p), lb, ub)
             np.testing.assert_array_equal(J, approx_derivative(f, p, method="2-point", f0=f(p), bounds=(lb, ub)))
+
+
+def test_slsqp_jacobian_is_scipys_constraint_jacobian():
+    # the polish hands SLSQP its stability constraint's Jacobian computed in one batched call; it
+    # must be the numbers SLSQP's own differences give (approx_derivative, absolute step √ε, the
+    # variables' bounds), also on a bound and for one or several constraint values
+    from scipy.optimize._numdiff import approx_derivative
+
+    from fcsitl.design.musyn import _SLSQP_EPS, _slsqp_jacobian
+
+    rng = np.random.default_rng(3)
+    A = rng.normal(size=(5, 4))
+
+    def f(x):
+        return np.tanh(A @ x) + x[0] ** 3
+
+    for trial in range(20):
+        x = rng.normal(size=4)
+        bounds = [(xi - 0.1, xi + 0.1) for xi in x]
+        if trial % 2:
+            x[1] = bounds[1][1]  # on the upper bound: the step is flipped
+        lb, ub = np.array(bounds).T
+        want = approx_derivative(f, x, method="2-point", abs_step=_SLSQP_EPS, bounds=(lb, ub))
+        np.testing.assert_array_equal(_slsqp_jacobian(lambda X: np.array([f(r) for r in X]), x, bounds), want)
+        want1 = approx_derivative(lambda x: f(x)[:1], x, method="2-point", abs_step=_SLSQP_EPS, bounds=(lb, ub))
+        got1 = _slsqp_jacobian(lambda X: np.array([f(r)[:1] for r in X]), x, bounds)
+        assert got1.shape == want1.shape == (4,)
+        np.testing.assert_array_equal(got1, want1)
+
+
+def test_polish_gradient_is_the_derivative_of_the_sampled_level():
+    # the polish's closed-form gradient of σ̄(F_u(F_l(P, K), δ/t)) against central differences
+    # (step 1e-6): they agree to 1e-5 of each column's scale (measured ≤ 2e-6, the differences' error)
+    import itertools
+
+    from fcsitl.design.musyn import _rp_levels_and_gradient, _tf_coeffs
+
+    P = generalized_plant(AF.axis("pitch"))
+    K = ct.ss(ct.tf([40.0, 900.0, 300.0, 2.0], [1.0, 60.0, 700.0, 30.0, 0.05]))
+    num0, den0 = _tf_coeffs(K)
+    inum, iden = np.flatnonzero(num0), np.flatnonzero(den0[1:]) + 1
+    w = np.geomspace(1e-4, 1e4, 200)
+    Pf = frequency_response(P, w)
+    rng = np.random.default_rng(1)
+    dl = np.array(list(itertools.product([-1.0, 0.0, 1.0], repeat=3)))
+    pairs = np.c_[rng.integers(0, 27, 200), rng.integers(0, 200, 200)]
+    f = pairs[:, 1]
+    args = (
+        1j * w[f],
+        Pf[f, :5, :4],
+        Pf[f, :5, 4:],
+        Pf[f, 5:, :4],
+        Pf[f, 5, 4],
+        num0,
+        den0,
+        inum,
+        iden,
+        dl[pairs[:, 0]],
+    )
+    x = np.r_[rng.normal(0, 0.05, len(inum) + len(iden)), 1.3]
+    sig, J = _rp_levels_and_gradient(x, *args)
+    assert J.shape == (200, len(x)) and np.all(sig > 0)
+    for i in range(len(x)):
+        e = np.zeros_like(x)
+        e[i] = 1e-6
+        fd = (_rp_levels_and_gradient(x + e, *args)[0] - _rp_levels_and_gradient(x - e, *args)[0]) / 2e-6
+        assert np.max(np.abs(J[:, i] - fd)) <= 1e-5 * np.max(np.abs(fd))
+
+
+def test_analysis_step_rejects_a_worse_candidate_without_changing_a_kept_one():
+    # with `beat`, the µ step stops at the first frequency whose bound reaches beat's peak (that
+    # candidate could not be kept); a candidate it keeps is the full sweep, number for number
+    from fcsitl.analysis.mu import complexified
+    from fcsitl.design.musyn import DKGrid, analysis_step
+
+    P = generalized_plant(AF.axis("pitch"))
+    K, g = hinf_kstep(P)
+    grid = DKGrid.around(W)
+    cb = complexified(RP_BLOCKS)
+    full = analysis_step(P, K, g, 1, 1, grid, cb)
+    assert full is not None
+    higher = type(full)(K, g, full.Mf, full.Mx, full.up * 1.5, full.dd, full.peak * 1.5)
+    kept = analysis_step(P, K, g, 1, 1, grid, cb, beat=higher)
+    assert kept is not None
+    np.testing.assert_array_equal(kept.up, full.up)
+    np.testing.assert_array_equal(kept.dd, full.dd)
+    assert kept.peak == full.peak
+    assert analysis_step(P, K, g, 1, 1, grid, cb, beat=full) is None  # equal peak: not lower

@@ -33,10 +33,11 @@ def test_pitch_first_iteration_matches_thesis(pitch):
 
 @pytest.mark.slow
 def test_pitch_dk_value_we_reach(pitch):
-    # D-K alone (complex-µ D step): 1.0101 refined mixed µ; the complex µ curve is equalized at
+    # D-K alone (complex-µ D step): measured 1.0120 refined mixed µ (1.0101 with
+    # fit_random_starts=4, the default before; docs/mu.md §7); the complex µ curve is equalized at
     # ~1.01 from 1e-3 to 1e3 rad/s while the real-δ µ has slack at 4-40 rad/s (docs/mu.md §8)
     _, _, r, _ = pitch
-    assert r["rp"]["upper"] == pytest.approx(1.0101, abs=0.005)
+    assert r["rp"]["upper"] == pytest.approx(1.0120, abs=0.005)
     assert r["rp"]["gap"] < 1e-4  # measured 1.4e-5 (the peak lower bound comes from a grid point 3e-3 rad/s)
 
 

@@ -176,16 +176,20 @@ def _logmag_params(p, w, n):
     return val
 
 
-def _fd_jacobian(fun_rows, x0, f0, lb, ub):
+def _fd_jacobian(fun_rows, x0, f0, lb, ub, abs_step=None):
     """Forward-difference Jacobian with scipy's ``'2-point'`` steps and bound handling.
 
-    Steps ``h = √ε·sign(x)·max(1, |x|)`` (sign +1 at 0), flipped where ``x + h`` leaves the
-    bounds and the reverse step fits, else shortened to the larger distance to a bound (as
-    ``scipy.optimize._numdiff.approx_derivative`` does for ``least_squares``); the perturbed
-    points are evaluated at once by ``fun_rows`` (k, npar) → (k, m).
+    Steps ``h = √ε·sign(x)·max(1, |x|)`` (sign +1 at 0), or the absolute ``abs_step`` where it
+    moves ``x`` (as SLSQP asks for its constraints), flipped where ``x + h`` leaves the bounds
+    and the reverse step fits, else shortened to the larger distance to a bound (as
+    ``scipy.optimize._numdiff.approx_derivative`` does); the perturbed points are evaluated at
+    once by ``fun_rows`` (k, npar) → (k, m). With ``f0=None`` the point itself is evaluated in
+    the same call (first row). Returns (m, npar).
     """
     sign = (x0 >= 0).astype(float) * 2 - 1
     h = np.finfo(np.float64).eps ** 0.5 * sign * np.maximum(1.0, np.abs(x0))
+    if abs_step is not None:
+        h = np.where(((x0 + abs_step) - x0) == 0, h, abs_step)
     if not np.all((lb == -np.inf) & (ub == np.inf)):
         lower, upper = x0 - lb, ub - x0
         x = x0 + h
@@ -201,7 +205,30 @@ def _fd_jacobian(fun_rows, x0, f0, lb, ub):
     idx = np.arange(x0.size)
     X[idx, idx] = x0 + h
     dx = (x0 + h) - x0
-    return ((fun_rows(X) - f0[None, :]) / dx[:, None]).T
+    if f0 is None:
+        F = fun_rows(np.vstack([x0[None, :], X]))
+        f0, F = F[0], F[1:]
+    else:
+        F = fun_rows(X)
+    return ((F - f0[None, :]) / dx[:, None]).T
+
+
+_SLSQP_EPS = float(np.sqrt(np.finfo(float).eps))  # scipy's SLSQP default ``eps``
+
+
+def _slsqp_jacobian(fun_rows, x, bounds):
+    """The constraint Jacobian SLSQP computes when it is given none, in one batched call.
+
+    SLSQP differences a constraint by ``approx_derivative`` at ``x`` clipped to the bounds
+    (``'2-point'``, absolute step √ε, the variables' bounds), calling it n + 1 times; here the
+    point and its n perturbations are rows of one call of ``fun_rows`` (k, n) → (k, m): the
+    same numbers. Returns (m, n), or (n,) for a single constraint (as ``approx_derivative``).
+    """
+    lb = np.array([b[0] for b in bounds], float)
+    ub = np.array([b[1] for b in bounds], float)
+    x = np.clip(np.asarray(x, float), lb, ub)
+    J = _fd_jacobian(fun_rows, x, None, lb, ub, abs_step=_SLSQP_EPS)
+    return J.ravel() if J.shape[0] == 1 else J
 
 
 def _params_to_ss(p, n) -> ct.StateSpace:
@@ -263,13 +290,14 @@ def _sb10yd_start(omega, d, n, k0):
     return np.array(p)
 
 
-def fit_dscale(omega, d, order: int, weight=None) -> ct.StateSpace:
+def fit_dscale(omega, d, order: int, weight=None, *, random_starts: int = 4) -> ct.StateSpace:
     """Fit ``|D(jω)| ≈ d(ω)`` by a stable, minimum-phase, biproper SISO system of ``order``.
 
     Weighted least squares on the log magnitude (scipy ``least_squares``) over a product of
     first- and second-order sections ``k·(s+z)/(s+p)·Π(s²+2ζ_z ω_z s+ω_z²)/(s²+2ζ_p ω_p s+ω_p²)``
     with every parameter positive (so the fit is stable and minimum phase by construction),
-    started from log-spaced sections and from SLICOT SB10YD's fit; the best is kept.
+    started from two sets of log-spaced sections, ``random_starts`` random ones (seeded by the
+    order) and SLICOT SB10YD's fit; the best is kept.
 
     Parameters
     ----------
@@ -278,6 +306,8 @@ def fit_dscale(omega, d, order: int, weight=None) -> ct.StateSpace:
     order : int ≥ 0
     weight : (nf,) array, optional
         Non-negative weights (D-K uses ``(µ(ω)/µ_peak)⁴`` to fit hardest where µ is large).
+    random_starts : int
+        Random section starts besides the deterministic ones (D-K uses none: ``DKOptions``).
 
     Returns
     -------
@@ -335,7 +365,7 @@ def fit_dscale(omega, d, order: int, weight=None) -> ct.StateSpace:
             p += [c + shift, np.log(0.7), c - shift, np.log(0.7)]
         starts.append(np.clip(np.array(p), lb + 1e-9, ub - 1e-9))
     rng = np.random.default_rng(order)
-    for _ in range(4):
+    for _ in range(int(random_starts)):
         p = [k0]
         if n % 2:
             p += list(rng.uniform(lw[0], lw[-1], 2))
@@ -444,6 +474,11 @@ class DKOptions:
         K step at ``(1 + gamma_rel)`` times the optimal γ.
     fit_power : float
         The D fits weight frequency ω by ``(µ(ω)/µ_peak)**fit_power``.
+    fit_random_starts : int
+        Random starts of each D fit besides the deterministic ones (log-spaced sections, SLICOT
+        SB10YD's fit, and the previous iterate's fit of the same block and order). Default 0:
+        the random ones took 72 % of the fits' time and changed the D-K result of neither axis
+        (docs/benchmarks.md, "µ synthesis, third session").
     candidates : bool
         Automatic order choice by trial: besides the lowest per-block orders meeting ``fit_tol``,
         fit every block at each order 1 … ``max_dorder``, run the K step for each candidate and
@@ -475,6 +510,7 @@ class DKOptions:
     fit_tol: float = 0.01
     gamma_rel: float = 0.002
     fit_power: float = 4.0
+    fit_random_starts: int = 0
     candidates: bool = True
     initial_controller: ct.StateSpace | None = None
     polish: bool = False
@@ -568,18 +604,38 @@ def k_step(
 
 
 def analysis_step(
-    P: ct.StateSpace, K: ct.StateSpace, gamma: float, nmeas: int, ncon: int, grid: DKGrid, dblocks
+    P: ct.StateSpace,
+    K: ct.StateSpace,
+    gamma: float,
+    nmeas: int,
+    ncon: int,
+    grid: DKGrid,
+    dblocks,
+    beat: DKState | None = None,
 ) -> DKState | None:
     """The µ step: pointwise µ upper bound and D scalings of ``F_l(P, K)`` on the grid.
 
-    Returns None when ``K`` does not stabilize ``P``.
+    Returns None when ``K`` does not stabilize ``P``, or, with ``beat`` given, as soon as one
+    frequency's bound reaches ``beat.peak`` (then this iterate's peak cannot be lower: D-K keeps
+    the candidate with the lowest peak). The frequencies are visited in decreasing order of
+    ``beat``'s bound, where a worse candidate usually shows first; the bound at each frequency
+    does not depend on the order, so every iterate D-K keeps is the same as with a full sweep.
     """
     M = P.lft(K, nu=ncon, ny=nmeas)
     if M.nstates and np.max(np.linalg.eigvals(M.A).real) >= 0:
         return None
     M = ct.ss(M.A, M.B, M.C, M.D)
     Mf = frequency_response(M, grid.omega)
-    up_c, dd = mu_grid(Mf, dblocks)
+    if beat is None:
+        up_c, dd = mu_grid(Mf, dblocks)
+    else:
+        up_c = np.empty(len(grid.omega))
+        dd = np.empty((len(grid.omega), len(dblocks)))
+        for k in np.argsort(-beat.up, kind="stable"):
+            r = mu_upper(Mf[k], dblocks)
+            if not r.value < beat.peak:
+                return None
+            up_c[k], dd[k] = r.value, r.d
     return DKState(K, gamma, Mf, frequency_response(M, grid.omega_x), up_c, dd, float(up_c.max()))
 
 
@@ -626,7 +682,13 @@ def d_step(
         for n in rng_n:
             if (i, n) not in state.fits:
                 try:
-                    Di = fit_dscale(omega, dd[:, i], n, weight=(up_c / target) ** opts.fit_power)
+                    Di = fit_dscale(
+                        omega,
+                        dd[:, i],
+                        n,
+                        weight=(up_c / target) ** opts.fit_power,
+                        random_starts=opts.fit_random_starts,
+                    )
                     state.fits[i, n] = (
                         Di,
                         frequency_response(Di, omega)[:, 0, 0],
@@ -729,9 +791,9 @@ def dk_iteration(
     stopped = "max_iter"
     prev_peak = None
 
-    def next_state(Ds, K=None):
+    def next_state(Ds, K=None, beat=None):
         K, gam = k_step(P, Ds, blocks, nmeas, ncon, opts.gamma_rel, K)
-        return analysis_step(P, K, gam, nmeas, ncon, grid, dblocks)
+        return analysis_step(P, K, gam, nmeas, ncon, grid, dblocks, beat)
 
     K0 = None if opts.initial_controller is None else ct.ss(opts.initial_controller)
     state = next_state(Ds, K0)
@@ -786,7 +848,7 @@ def dk_iteration(
             if nxt is not None and orders_c == nxt[1]:
                 continue
             try:
-                st = next_state(Ds_c)
+                st = next_state(Ds_c, beat=None if nxt is None else nxt[2])
             except DesignError:
                 st = None
             n_candidates += 1
@@ -949,6 +1011,67 @@ def lft_abcd(P_abcd, K_abcd, nmeas, ncon):
     return Acl, Bcl, Ccl, Dcl
 
 
+def _rp_levels_and_gradient(x, s, p11, p12, p21, p22, num0, den0, inum, iden, dl):
+    """The polish's sampled performance levels and their exact gradient (one evaluation).
+
+    Parameters
+    ----------
+    x : (npar + 1,) array
+        ``(p, t)``: the log factors of the controller's varied coefficients (numerator indices
+        ``inum``, then denominator indices ``iden`` of ``num0``/``den0``, highest power first)
+        and the level ``t`` that scales the sampled δ.
+    s : (m,) complex array
+        ``jω`` of each (sample, frequency) pair [rad/s].
+    p11, p12, p21, p22 : arrays (m, nz, nw), (m, nz, 1), (m, 1, nw), (m,)
+        The plant's frequency response at each pair's frequency.
+    dl : (m, nr) array
+        Each pair's real parameter sample δ (in the box), applied as ``δ / t``.
+
+    Returns
+    -------
+    (levels, jac) : ((m,) array, (m, npar + 1) array)
+        ``σ̄(F_u(F_l(P, K), diag(δ)/t))`` of the performance channel, and its derivative with
+        respect to ``x``, from ``F(q, t)``'s derivatives in closed form (``q = K/(1 - P22 K)``
+        enters ``M = P11 + q P12 P21`` linearly). The performance channel must be a vector (one
+        row or one column: the thesis's 1×2 block).
+    """
+    p, t = x[:-1], x[-1]
+    num, den = num0.copy(), den0.copy()
+    num[inum] = num0[inum] * np.exp(p[: len(inum)])
+    den[iden] = den0[iden] * np.exp(p[len(inum) :])
+    nr = dl.shape[1]
+    kn, kd = np.polyval(num, s), np.polyval(den, s)
+    k = kn / kd
+    g = 1.0 / (1.0 - p22 * k)
+    q = k * g
+    N = p12 * p21
+    M = p11 + q[:, None, None] * N
+    d = (dl / t)[:, None, :]
+    M11, M12, M21, M22 = M[:, :nr, :nr], M[:, :nr, nr:], M[:, nr:, :nr], M[:, nr:, nr:]
+    N11, N12, N21, N22 = N[:, :nr, :nr], N[:, :nr, nr:], N[:, nr:, :nr], N[:, nr:, nr:]
+    A = np.eye(nr) - M11 * d  # I - M11 Δ
+    X = np.linalg.solve(A, M12)
+    M21D = M21 * d
+    F = M22 + M21D @ X
+    if 1 not in F.shape[-2:]:
+        raise FcsitlError("the polish's gradient needs a vector performance channel")
+    sig = np.sqrt(np.sum(np.abs(F) ** 2, axis=(-2, -1)))
+    # dF/dq = N22 + N21 Δ X + M21 Δ A⁻¹ (N12 + N11 Δ X);  dF/dt = -(M21 Δ X + M21 Δ A⁻¹ M11 Δ X) / t
+    Y = np.linalg.solve(A, N12 + (N11 * d) @ X)
+    Fq = N22 + (N21 * d) @ X + M21D @ Y
+    Z = np.linalg.solve(A, (M11 * d) @ X)
+    Ft = -(M21D @ X + M21D @ Z) / t
+    cF = np.conj(F)
+    gq = np.sum(cF * Fq, axis=(-2, -1)) / sig
+    gt = np.real(np.sum(cF * Ft, axis=(-2, -1))) / sig
+    # dK/dp: a numerator coefficient c s^r enters as c s^r / den, a denominator one as -K c s^r / den
+    cols = [num[i] * s ** (len(num) - 1 - i) / kd for i in inum]
+    cols += [-k * den[i] * s ** (len(den) - 1 - i) / kd for i in iden]
+    dk = np.stack(cols, axis=1) if cols else np.zeros((len(s), 0), complex)
+    dsig_dp = np.real((gq * g * g)[:, None] * dk)
+    return sig, np.hstack([dsig_dp, gt[:, None]])
+
+
 def mu_k_polish(
     P: ct.StateSpace,
     K: ct.StateSpace,
@@ -1023,6 +1146,7 @@ def mu_k_polish(
     nz, nw = Pf.shape[1] - nmeas, Pf.shape[2] - ncon
     P11, P12, P21, P22 = Pf[:, :nz, :nw], Pf[:, :nz, nw:], Pf[:, nz:, :nw], Pf[:, nz:, nw:]
     dl = np.array(list(itertools.product(np.asarray(levels, float), repeat=nr)))  # (ns, nr)
+    vector_perf = 1 in (nz - nr, nw - nr)  # the exact gradient (_rp_levels_and_gradient) applies
 
     def unpack(p):
         num, den = num0.copy(), den0.copy()
@@ -1042,6 +1166,9 @@ def mu_k_polish(
         k = np.polyval(num, ss_) / np.polyval(den, ss_)
         M = (p11 + p12 * (k / (1.0 - p22 * k))[:, None, None] * p21)[None]
         Dl = (dl / t)[:, None, :] if pairs is None else (dl[pairs[:, 0]] / t)[None]
+        return _perf_level(M, Dl)
+
+    def _perf_level(M, Dl):
         M11, M12, M21, M22 = M[..., :nr, :nr], M[..., :nr, nr:], M[..., nr:, :nr], M[..., nr:, nr:]
         X = np.linalg.solve(np.eye(nr) - M11 * Dl[..., None, :], M12)  # (I - M11 Δ)^-1 M12
         F = M22 + (M21 * Dl[..., None, :]) @ X
@@ -1049,18 +1176,50 @@ def mu_k_polish(
             return np.sqrt(np.sum(np.abs(F) ** 2, axis=(-2, -1)))
         return np.linalg.norm(F, ord=2, axis=(-2, -1))
 
-    def worst_pole(p, t):
-        Acl, Bcl, Ccl, Dcl = lft_abcd(P_abcd, canonical_realization(*unpack(p)), nmeas, ncon)
-        B1, C1, D11 = Bcl[:, :nr], Ccl[:nr], Dcl[:nr, :nr]
-        worst = -np.inf
-        for d in dl:
-            Dd = np.diag(d / t)
+    def pair_levels_rows(X, pairs, cache):
+        """``levels_at(x[:-1], x[-1], pairs, cache)`` for every row ``x`` of ``X`` (k, npar + 1) at
+        once → (k, npairs): the same operations, batched over the rows (SLSQP's differences)."""
+        ss_, p11, p12, p21, p22 = cache
+        num = np.repeat(num0[None, :], len(X), axis=0)
+        den = np.repeat(den0[None, :], len(X), axis=0)
+        num[:, inum] = num0[inum] * np.exp(X[:, : len(inum)])
+        den[:, iden] = den0[iden] * np.exp(X[:, len(inum) : -1])
+        kn = np.zeros((len(X), len(ss_)), complex)
+        for c in num.T:  # Horner, as numpy.polyval
+            kn = kn * ss_ + c[:, None]
+        kd = np.zeros((len(X), len(ss_)), complex)
+        for c in den.T:
+            kd = kd * ss_ + c[:, None]
+        k = kn / kd
+        M = p11 + p12 * (k / (1.0 - p22 * k))[..., None, None] * p21
+        Dl = dl[pairs[:, 0]][None] / X[:, -1][:, None, None]
+        return _perf_level(M, Dl)
+
+    def worst_poles(X):
+        """Largest real part of the closed-loop poles over the sampled δ (scaled by 1/t) for every
+        row ``x = (p, t)`` of ``X``; inf where a sample's ``I - Δ D11`` is singular."""
+        out = np.empty(len(X))
+        mats, rows = [], []
+        for j, x in enumerate(X):
+            p, t = x[:-1], x[-1]
+            Acl, Bcl, Ccl, Dcl = lft_abcd(P_abcd, canonical_realization(*unpack(p)), nmeas, ncon)
+            B1, C1, D11 = Bcl[:, :nr], Ccl[:nr], Dcl[:nr, :nr]
+            Dd = np.zeros((len(dl), nr, nr))
+            Dd[:, np.arange(nr), np.arange(nr)] = dl / t
             try:
-                X = np.linalg.solve(np.eye(nr) - Dd @ D11, Dd)
+                Xd = np.linalg.solve(np.eye(nr) - Dd @ D11, Dd)
             except np.linalg.LinAlgError:
-                return np.inf
-            worst = max(worst, float(np.linalg.eigvals(Acl + B1 @ X @ C1).real.max()))
-        return worst
+                out[j] = np.inf
+                continue
+            mats.append(Acl + B1 @ Xd @ C1)
+            rows.append(j)
+        if rows:
+            ev = np.linalg.eigvals(np.stack(mats))
+            out[rows] = ev.real.max(axis=(1, 2))
+        return out
+
+    def worst_pole(p, t):
+        return float(worst_poles(np.r_[p, t][None, :])[0])
 
     def objective(p, t):
         """max σ̄ over samples and grid with the samples scaled by 1/t (inf if a loop is unstable)."""
@@ -1120,13 +1279,30 @@ def mu_k_polish(
         def scon(x):
             return -stab_margin - worst_pole(x[:-1], x[-1])
 
+        bounds = [(pi - tr, pi + tr) for pi in p] + [(0.5 * t, 2.0 * t)]
+
+        def cons_jac(x, pairs=pairs, cache=cache, bounds=bounds):
+            if not vector_perf:  # a matrix performance channel: SLSQP's own differences, batched
+                return _slsqp_jacobian(lambda X: X[:, -1:] - pair_levels_rows(X, pairs, cache), x, bounds)
+            ss_, p11, p12, p21, p22 = cache
+            _, J = _rp_levels_and_gradient(x, ss_, p11, p12, p21, p22, num0, den0, inum, iden, dl[pairs[:, 0]])
+            J = -J
+            J[:, -1] += 1.0
+            return J
+
+        def scon_jac(x, bounds=bounds):
+            return _slsqp_jacobian(lambda X: (-stab_margin - worst_poles(X))[:, None], x, bounds)
+
         try:
             r = minimize(
                 lambda x: x[-1],
                 np.r_[p, t],
                 method="SLSQP",
-                constraints=[{"type": "ineq", "fun": cons}, {"type": "ineq", "fun": scon}],
-                bounds=[(pi - tr, pi + tr) for pi in p] + [(0.5 * t, 2.0 * t)],
+                constraints=[
+                    {"type": "ineq", "fun": cons, "jac": cons_jac},
+                    {"type": "ineq", "fun": scon, "jac": scon_jac},
+                ],
+                bounds=bounds,
                 options={"maxiter": 50},
             )
             pn = r.x[:-1]

@@ -23,8 +23,8 @@ methods:
   di     dynamic inversion with second-order desired dynamics and an attitude outer loop
   mu     µ-synthesis: D-K iteration (complex µ in the D step, like dkit; --mu-mode mixed for
          mixed-µ D scalings), then a µ-K polish of a 6-state controller on the real-parameter
-         robust-performance level (--no-polish for D-K alone); about 40 s per axis on 2
-         cores (pitch D-K + polish: 36 s at load 2), longer on a busier machine
+         robust-performance level (--no-polish for D-K alone); about 10-20 s per axis on 2
+         cores (pitch D-K + polish: 17.7 s at load 4), longer on a busier machine
 
 examples:
   fcsitl design --method hinf --axis pitch -o hinf_pitch.json

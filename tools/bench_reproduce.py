@@ -11,7 +11,9 @@ after / before of the median wall times (issue 13 §4 target: <= 0.25).
 It also checks that both runs computed the same numbers: the rows of the JSON (every quantity
 of the thesis table) must be equal value by value, to a relative 1e-9 (the upper-lower bound
 gaps, ~1e-13, and a pole's real part at ~1e-13 rad/s differ in their last bits between the
-code versions, see docs/benchmarks.md); rows only one side has are listed.
+code versions, see docs/benchmarks.md; an infinity written as the string "inf" by an older
+checkout equals the null a newer one writes for it); the rows that differ are listed, with the
+rows only one side has.
 
 This checkout's run also reports its phases (``phases`` in the JSON: the numbers, the figures
 after them, the report; per job the design and analysis time and when it was done).
@@ -67,6 +69,9 @@ def run_reproduce(checkout: Path, extra: list[str]) -> dict:
 
 
 def _same(a, b) -> bool:
+    infinities = {("inf", None), (None, "inf"), ("-inf", None), (None, "-inf")}
+    if (isinstance(a, str) or isinstance(b, str)) and (a, b) in infinities:
+        return True  # the same infinity: older checkouts wrote it as the string "inf", newer as null (+ note)
     if isinstance(a, bool) or isinstance(b, bool) or not isinstance(a, (int, float)) or not isinstance(b, (int, float)):
         return a == b
     if math.isinf(a) or math.isinf(b):

@@ -92,16 +92,20 @@ def test_cli_json_reports_the_phases(tmp_path, capsys):
 
     from fcsitl.cli.main import main
 
-    assert (
-        main(["reproduce", "--methods", "di", "--jobs", "2", "--no-plots", "--out", str(tmp_path), "-q", "--json"]) == 0
-    )
+    # --jobs 1: the same task graph in this process (figures drawn as soon as their numbers are in)
+    assert main(["reproduce", "--methods", "di", "--jobs", "1", "--out", str(tmp_path), "-q", "--json"]) == 0
     out = json.loads(capsys.readouterr().out)
     ph = out["phases"]
-    assert out["figures"] == [] and ph["workers"] == 2
+    assert len(out["figures"]) == 4 and ph["workers"] == 1 and ph["imports_s"] >= 0
     assert set(ph["jobs"]) == {"di pitch", "di roll"} and set(ph["pairs"]) == {"di"}
+    assert set(ph["figures"]) == {"di pitch", "di roll", "di pair"} and all(v > 0 for v in ph["figures"].values())
     for job in ph["jobs"].values():
         assert job["design_s"] >= 0 and job["analysis_s"] > 0 and 0 < job["done_s"] <= ph["numbers_s"]
     # the pair waits for both axes' jobs
     assert ph["pairs"]["di"]["done_s"] >= max(j["done_s"] for j in ph["jobs"].values())
+    assert ph["pairs"]["di"]["analysis_s"] > 0
     parts = ph["numbers_s"] + ph["figures_after_numbers_s"] + ph["report_s"]
     assert parts == pytest.approx(ph["total_s"], abs=1e-6) and out["wall_seconds"] == ph["total_s"]
+    assert main(["reproduce", "--methods", "di", "--no-plots", "--out", str(tmp_path / "np"), "-q", "--json"]) == 0
+    out = json.loads(capsys.readouterr().out)
+    assert out["figures"] == [] and out["phases"]["figures"] == {}

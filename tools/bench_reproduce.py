@@ -96,6 +96,25 @@ def compare_rows(before: list[dict], after: list[dict]) -> dict:
     }
 
 
+def worker_seconds(ph: dict) -> dict:
+    """The work the pool did, from a run's phases [s, wall in the workers]: the µ designs apart
+    (the longest jobs) and everything else (with the µ designs d_p, d_r and the rest W on two
+    workers, the run takes about imports + max(d_p, d_r, (d_p + d_r + W) / 2))."""
+    jobs = ph.get("jobs") or {}
+    if not jobs or "figures" not in ph:
+        return {}
+    mu = {k: v["design_s"] for k, v in jobs.items() if k.startswith("mu ")}
+    out = {
+        "mu_design_s": mu,
+        "analyses_s": sum(v.get("analysis_s", 0.0) for v in jobs.values()),
+        "other_designs_s": sum(v["design_s"] for k, v in jobs.items() if k not in mu),
+        "pairs_s": sum(v["analysis_s"] for v in ph.get("pairs", {}).values()),
+        "figures_s": sum(ph["figures"].values()),
+    }
+    out["other_s"] = out["analyses_s"] + out["other_designs_s"] + out["pairs_s"] + out["figures_s"]
+    return out
+
+
 def main(argv=None) -> int:
     p = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     p.add_argument("--before", required=True, type=Path, metavar="DIR", help="the checkout to compare with")
@@ -134,6 +153,7 @@ def main(argv=None) -> int:
         "ratio_after_before": wall["after"] / wall["before"],
         "rows": cmp,
         "after_phases": runs["after"][-1]["phases"],
+        "after_worker_seconds": worker_seconds(runs["after"][-1]["phases"] or {}),
     }
     if a.json:
         print(json.dumps(result, indent=1))
@@ -154,6 +174,14 @@ def main(argv=None) -> int:
                 f"after phases: numbers {ph['numbers_s']:.2f} s, figures after them {ph['figures_after_numbers_s']:.2f} s, "
                 f"report {ph['report_s']:.2f} s (in-command total {ph['total_s']:.2f} s)"
             )
+            w = worker_seconds(ph)
+            if w:
+                print(
+                    "after worker seconds: µ designs "
+                    + ", ".join(f"{k} {v:.2f} s" for k, v in w["mu_design_s"].items())
+                    + f"; everything else {w['other_s']:.2f} s (analyses {w['analyses_s']:.2f}, pairs {w['pairs_s']:.2f}, "
+                    f"figures {w['figures_s']:.2f}, other designs {w['other_designs_s']:.2f}); imports {ph.get('imports_s', 0):.2f} s"
+                )
     return 0
 
 

@@ -19,8 +19,8 @@ command a reader of the thesis runs first.
 The work runs in one pool of --jobs worker processes: the designs longest first (µ-synthesis),
 each method's coupled-rotor analysis as soon as both its axes are designed, each figure as soon
 as its numbers are in (after every number still to compute). --json reports where the time went
-under "phases": the numbers, the figures after them, the report [s, wall], and per job its design
-and analysis time and when it was done.
+under "phases" [s, wall]: the imports, the numbers, the figures after them, the report; per job
+its design and analysis time and when it was done; per pair and per figure task its time.
 
 examples:
   fcsitl reproduce                       # into ./reproduce/
@@ -61,24 +61,28 @@ def register(sub) -> None:
     p.set_defaults(func=run)
 
 
-def _plots_of(item) -> list[str]:
-    """One controller's figures: ``item = (method, axis, analysis, document, folder)``."""
+def _plots_of(item) -> tuple[list[str], float]:
+    """One controller's figures, ``item = (method, axis, analysis, document, folder)`` (a task for
+    the worker pool): the files and the seconds they took [s, wall, in the worker]."""
     from .analyze import write_plots
 
+    t0 = time.perf_counter()
     method, axis, analysis, doc, folder = item
     source = f"designed by fcsitl reproduce, sha256 {doc['sha256'][:12]}"
     limits = (doc["actuator"]["min"], doc["actuator"]["max"]) if "actuator" in doc else None
-    return write_plots(analysis, method, axis, folder, source=source, limits=limits)
+    return write_plots(analysis, method, axis, folder, source=source, limits=limits), time.perf_counter() - t0
 
 
-def _pair_figures(res: dict, folder: Path, tag: str) -> list[str]:
-    """One method pair's coupled-rotor figures (a task for the worker pool)."""
+def _pair_figures(res: dict, folder: Path, tag: str) -> tuple[list[str], float]:
+    """One method pair's coupled-rotor figures (a task for the worker pool) and their seconds."""
     from ..analysis.coupled import write_figures
 
-    return write_figures(res, folder, tag=tag)
+    t0 = time.perf_counter()
+    return write_figures(res, folder, tag=tag), time.perf_counter() - t0
 
 
 def run(args) -> int:
+    t_run = time.perf_counter()
     from ..reproduce import PAIR_PLOT_PRIORITY, PLOT_PRIORITY, markdown, reproduce
     from ..workers import PriorityPool
 
@@ -119,10 +123,12 @@ def run(args) -> int:
         )
         t_numbers = time.perf_counter() - t0
         pool.wait([*plots.values(), *pair_plots.values()], every=True)
-        figs = [f for key in rep["results"] for f in plots[key].result()] if plots else []
+        figs = [f for key in rep["results"] for f in plots[key].result()[0]] if plots else []
         if pair_plots:
-            rep["coupled_figures"] = {m: pair_plots[m].result() for m in rep.get("coupled", {})}
+            rep["coupled_figures"] = {m: pair_plots[m].result()[0] for m in rep.get("coupled", {})}
             figs += [f for v in rep["coupled_figures"].values() for f in v]
+        figure_s = {f"{m} {a}": f.result()[1] for (m, a), f in plots.items()}
+        figure_s.update({f"{m} pair": f.result()[1] for m, f in pair_plots.items()})
     t_figures = time.perf_counter() - t0
     md = out / "thesis-comparison.md"
     cmd = "fcsitl reproduce" + (f" --out {args.out}" if args.out != "reproduce" else "")
@@ -131,6 +137,7 @@ def run(args) -> int:
     say(f"wrote {md} and {len(figs)} figure(s) in {elapsed:.1f} s")
     n_diff = sum(r["status"] == "differs" for r in rep["rows"])
     phases = {
+        "imports_s": t0 - t_run,
         "numbers_s": t_numbers,
         "figures_after_numbers_s": t_figures - t_numbers,
         "report_s": elapsed - t_figures,
@@ -138,6 +145,7 @@ def run(args) -> int:
         "workers": jobs,
         "jobs": rep["timing"]["jobs"],
         "pairs": rep["timing"]["pairs"],
+        "figures": figure_s,
     }
     if args.json:
         print_json(

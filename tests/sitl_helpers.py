@@ -20,9 +20,12 @@ def free_udp_port() -> int:
 def sitl(*args, timeout=120):
     """Run ``fcsitl sitl --quiet --json ARGS``; return (exit code, summary or None, stderr).
 
-    The figures are rendered before it exits (``--figures wait``, unless ARGS say otherwise): the
-    tests read them, and the summary printed is the final one."""
-    fig = () if "--figures" in map(str, args) else ("--figures", "wait")
+    No figures unless ARGS ask for them (``--figures none``; a test that reads the PNGs, or flies a
+    case whose drawing no other test covers, passes ``--figures wait``: rendered before it exits,
+    the summary printed is the final one). A figure that fails changes neither the exit code nor
+    ``ok`` (docs/sitl.md), so a test that does not look at the figures asserted nothing about them;
+    drawing them cost about a second of CPU per flight."""
+    fig = () if "--figures" in map(str, args) else ("--figures", "none")
     argv = [sys.executable, "-m", "fcsitl", "sitl", "--quiet", "--json", *fig, *map(str, args)]
     p = subprocess.run(argv, capture_output=True, text=True, timeout=timeout)
     summary = json.loads(p.stdout) if p.stdout.strip().startswith("{") else None
@@ -83,12 +86,13 @@ def assert_batch_flights_equal_sitl(fb, V, seeds, files, records, folder, tol):
     two-process ``fcsitl sitl`` run (``campaign.replay``) and assert that it ends with exit 0,
     leaves no process behind and equals the batch record ``records[i]`` to ``tol`` on the body
     rates [rad/s] and the actuator commands; returns ``[(deviation, cols, data), ...]`` (the
-    replays' plant.csv) for the caller's own checks."""
+    replays' plant.csv) for the caller's own checks. The replays draw no figures (only their
+    trajectories are compared)."""
     from fcsitl.campaign.replay import deviation, replay
 
     out = []
     for i in range(len(seeds)):
-        code, summary, csv = replay(fb, fb.values(V[i]), int(seeds[i]), files, folder / f"flight{i}")
+        code, summary, csv = replay(fb, fb.values(V[i]), int(seeds[i]), files, folder / f"flight{i}", figures="none")
         assert code == 0, summary.get("error")
         assert_no_orphans(summary)
         cols, data = csv

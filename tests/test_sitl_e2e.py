@@ -106,6 +106,8 @@ def test_default_controllers_end_to_end(tmp_path):
             2000,
             "--gcs",
             f"udp:127.0.0.1:{qgc.getsockname()[1]}",
+            "--figures",
+            "wait",
         )
         seen = set()
         parser = mavutil.mavlink.MAVLink(None)
@@ -212,6 +214,8 @@ def kill_mid_flight(tmp_path, coeffs, started: str):
         str(out),
         "--scenario",
         str(scenario(tmp_path, dur=120.0)),
+        "--figures",
+        "none",  # (not read here; the default would draw them in a detached process after the test)
     ]
     p = subprocess.Popen(argv, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
     pid = None
@@ -323,7 +327,8 @@ def test_attitude_mode_steps(tmp_path, coeffs):
         "[[events]]\ntime_s = 0.2\naxis = 'roll'\nkind = 'step'\namplitude = -3\nunit = 'deg'\n"
     )
     out = tmp_path / "run"
-    code, s, err = sitl("--coeffs", coeffs, "--scenario", scn, "--out", out)
+    # the attitude-mode figures drawn too (no other flight draws them; test_sitl_plots draws rate mode)
+    code, s, err = sitl("--coeffs", coeffs, "--scenario", scn, "--out", out, "--figures", "wait")
     assert code == 0, err
     for ax in ("pitch", "roll"):
         st = s["axes"][ax]["step"]

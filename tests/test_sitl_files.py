@@ -146,7 +146,7 @@ def test_a_second_run_with_the_same_out_is_refused_before_it_starts_anything(tmp
 @pytest.mark.slow
 def test_a_later_run_in_the_same_folder_leaves_no_file_of_the_earlier_one(tmp_path, coeffs):
     out = tmp_path / "run"
-    code, s, err = sitl("--coeffs", coeffs, "--scenario", scenario(tmp_path, 1.0), "--out", out)
+    code, s, err = sitl("--coeffs", coeffs, "--scenario", scenario(tmp_path, 1.0), "--out", out, "--figures", "wait")
     assert code == EXIT_OK and (out / protocol.RESPONSE_PNG).exists(), err
     (out / protocol.tmp_path(protocol.HIL_TLOG)).write_bytes(b"partial")  # as if a writer had died
     code, s, err = sitl("--coeffs", coeffs, "--scenario", scenario(tmp_path, 1.0), "--out", out, "--figures", "none")

@@ -67,7 +67,8 @@ def test_dynamic_inversion_diverges_and_fails_naming_the_divergence_requirement(
     """The user's report: DI on both axes, the default scenario: the attitude runs away after the
     5 s disturbance step (the inversion's integrator-free pole at s = 0). Was ok: true, exit 0."""
     coeffs = f"{designs['di_pitch']},{designs['di_roll']}"
-    code, s, err = sitl("--coeffs", coeffs, "--out", tmp_path / "run", timeout=300)
+    # with its figures: the divergence bound is drawn only for a diverged flight
+    code, s, err = sitl("--coeffs", coeffs, "--out", tmp_path / "run", "--figures", "wait", timeout=300)
     assert code == EXIT_REQUIREMENT, err
     assert not s["ok"] and s["exit_code"] == EXIT_REQUIREMENT
     assert s["requirements"]["source"] == "default"  # no [requirements] table: divergence is enforced anyway
@@ -219,7 +220,8 @@ def fly_with_intruder(tmp_path, designs, kinds=("params", "setpoints", "disarm")
     coeffs = f"{designs['hinf_pitch']},{designs['hinf_roll']}"
     out = tmp_path / "run"
     argv = [sys.executable, "-m", "fcsitl", "sitl", "--json", "--coeffs", coeffs, "--out", str(out)]
-    argv += ["--scenario", str(scenario(tmp_path, dur=dur))]
+    # no figures (not read here; the default would draw them in a detached process after the test)
+    argv += ["--scenario", str(scenario(tmp_path, dur=dur)), "--figures", "none"]
     p = subprocess.Popen(argv, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
     intruder = Intruder(p, kinds)
     t = threading.Thread(target=intruder.run, daemon=True)

@@ -48,8 +48,20 @@ def deviation(batch_rows: np.ndarray, cols, data: np.ndarray) -> dict:
     return out
 
 
-def replay(fb, values: dict[str, float], seed: int, coeff_files: dict, folder: Path, *, progress: bool = False):
-    """Fly one flight in the SITL; returns ``(exit code, summary, (cols, data) or None)``."""
+def replay(
+    fb,
+    values: dict[str, float],
+    seed: int,
+    coeff_files: dict,
+    folder: Path,
+    *,
+    progress: bool = False,
+    figures: str = "wait",
+):
+    """Fly one flight in the SITL; returns ``(exit code, summary, (cols, data) or None)``.
+
+    ``figures``: the flight's ``response.png`` and ``actuators.png`` drawn before returning
+    (``"wait"``, the campaign's replays) or not (``"none"``: only the trajectory is wanted)."""
     from ..sitl.run import SitlOptions, run_sitl
 
     folder = Path(folder)
@@ -61,6 +73,7 @@ def replay(fb, values: dict[str, float], seed: int, coeff_files: dict, folder: P
         airframe=str(af),
         out=str(folder),
         progress=progress,
+        figures=figures,
     )
     code, summary = run_sitl(opts)
     csv = folder / "plant.csv"

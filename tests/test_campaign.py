@@ -42,7 +42,11 @@ def hinf(tmp_path_factory):
     return default_coefficient_files(tmp_path_factory.mktemp("coeffs"), method="hinf")
 
 
-def campaign_file(tmp: Path, hinf: dict, extra: str = "", *, flights=40, chunk=16, search=False, replay=False) -> Path:
+def campaign_file(
+    tmp: Path, hinf: dict, extra: str = "", *, flights=40, chunk=16, search=False, replay=False, figures=False
+) -> Path:
+    """A small campaign file; without its figures unless ``figures`` (drawing them takes seconds:
+    only the tests that look at them ask for them)."""
     text = f"""
 [campaign]
 name = "t"
@@ -68,6 +72,9 @@ enabled = {str(replay).lower()}
 
 [crosscheck]
 enabled = false
+
+[figures]
+enabled = {str(figures).lower()}
 {extra}
 """
     p = tmp / "campaign.toml"
@@ -180,6 +187,7 @@ def test_bad_campaign_file_is_one_line_naming_the_key(tmp_path, capsys, hinf, ex
         ("maxiter = 3", "maxiter = -1", "search.maxiter"),
         ("hinf = [", "hinf = 'nope'\nx = [", "controllers.hinf"),
         ("[crosscheck]", "[crosscheck]\nfast = true", "crosscheck.fast"),
+        ("[figures]\nenabled = false", "[figures]\nenabled = 'no'", "figures.enabled"),
     ],
 )
 def test_bad_values_name_the_key(tmp_path, capsys, hinf, old, new, key):
@@ -212,7 +220,7 @@ def test_unreachable_scheduler_names_the_address(tmp_path, capsys, hinf):
 # --------------------------------------------------------------------------- a campaign
 @pytest.mark.slow
 def test_small_campaign_writes_every_flight_once_and_reports(tmp_path, hinf):
-    spec = load_campaign(campaign_file(tmp_path, hinf, search=True, replay=False))
+    spec = load_campaign(campaign_file(tmp_path, hinf, search=True, replay=False, figures=True))
     out = tmp_path / "run"
     s = Campaign(spec, out, progress=False).run()
     tab = table_dict(out)
@@ -272,6 +280,7 @@ def test_help_has_examples_and_json_prints_the_summary(tmp_path, hinf, capsys):
     assert code == 0
     s = json.loads(capsys.readouterr().out)
     assert s["schema"] == "fcsitl.campaign.summary" and s["flights_per_controller"] == 2**4 + 4
+    assert s["figures"] == [] and not (tmp_path / "run" / "figures").exists()  # [figures] enabled = false
 
 
 # --------------------------------------------------------------------------- the shell

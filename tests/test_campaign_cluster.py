@@ -52,10 +52,13 @@ def _wait_for_chunks(out: Path, n: int, p: subprocess.Popen, timeout: float = 12
     raise AssertionError("no chunk finished in time")
 
 
-@pytest.fixture
-def reference(tmp_path, hinf):  # noqa: F811
-    f = campaign_file(tmp_path, hinf, flights=100, chunk=8)
-    out = tmp_path / "reference"
+@pytest.fixture(scope="module")
+def reference(tmp_path_factory, hinf):  # noqa: F811
+    """The uninterrupted in-process run both tests compare with (flown once for the module; its
+    campaign file is only read)."""
+    tmp = tmp_path_factory.mktemp("reference")
+    f = campaign_file(tmp, hinf, flights=100, chunk=8)
+    out = tmp / "reference"
     Campaign(load_campaign(f), out, progress=False).run()
     return f, table_dict(out)
 

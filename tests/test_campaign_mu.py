@@ -38,6 +38,7 @@ def test_campaign_replays_its_worst_cases_and_reports_the_deviation(tmp_path, hi
         flights=24,
         chunk=40,
         replay=True,
+        figures=True,
     )
     out = tmp_path / "run"
     s = Campaign(load_campaign(f), out, progress=False).run()

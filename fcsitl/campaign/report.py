@@ -432,13 +432,14 @@ def finish(camp, ex, timing: dict) -> dict:
     summary["timing"]["crosscheck_s"] = t_cross
     summary["timing"]["search_s"] = t_search
     summary["timing"]["replay_s"] = t_replay
-    try:
-        from .figures import campaign_figures
+    summary["figures"] = []  # none with [figures] enabled = false
+    if spec.figures["enabled"]:
+        try:
+            from .figures import campaign_figures
 
-        summary["figures"] = campaign_figures(camp, tables, summary)
-    except Exception as e:  # noqa: BLE001 - figures must never hide the campaign's result
-        summary["figures"] = []
-        summary["figures_error"] = f"{type(e).__name__}: {e}"
+            summary["figures"] = campaign_figures(camp, tables, summary)
+        except Exception as e:  # noqa: BLE001 - figures must never hide the campaign's result
+            summary["figures_error"] = f"{type(e).__name__}: {e}"
     return json.loads(json.dumps(summary, default=_json_default, allow_nan=True), parse_constant=lambda c: None)
 
 

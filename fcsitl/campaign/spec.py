@@ -32,6 +32,9 @@ TOML (docs/campaign.md has the full schema)::
     [crosscheck]               # robstab margin vs the first unstable flight along its direction
     enabled = true
 
+    [figures]                  # figures/*.png (the statistics and summary.json come either way)
+    enabled = true
+
 A scenario may also be given inline with the scenario format's own tables (``[scenario]``,
 ``[noise]``, ``[plant]``, ``[[events]]``) instead of ``campaign.scenario``.
 
@@ -86,6 +89,7 @@ class CampaignSpec:
     search: dict = field(default_factory=lambda: {"enabled": True, "maxiter": 15, "population": 48})
     replay: dict = field(default_factory=lambda: {"enabled": True})
     crosscheck: dict = field(default_factory=lambda: {"enabled": True})
+    figures: dict = field(default_factory=lambda: {"enabled": True})
     source: str = "<default>"
     base_dir: str = "."
 
@@ -134,6 +138,7 @@ class CampaignSpec:
             "search": self.search,
             "replay": self.replay,
             "crosscheck": self.crosscheck,
+            "figures": self.figures,
             "source": self.source,
             "base_dir": self.base_dir,
         }
@@ -155,13 +160,17 @@ class CampaignSpec:
             search=d["search"],
             replay=d["replay"],
             crosscheck=d.get("crosscheck", {"enabled": True}),
+            figures=d.get("figures", {"enabled": True}),
             source=d["source"],
             base_dir=d["base_dir"],
         )
 
     def digest(self) -> str:
-        """Hash of everything that decides the flights and their results."""
-        return hashlib.sha256(json.dumps(self.as_dict(), sort_keys=True, default=str).encode()).hexdigest()
+        """Hash of everything that decides the flights and their results (the figures do not: a
+        campaign resumed with or without them is the same campaign, and so are folders written
+        before the ``figures`` table existed)."""
+        d = {k: v for k, v in self.as_dict().items() if k != "figures"}
+        return hashlib.sha256(json.dumps(d, sort_keys=True, default=str).encode()).hexdigest()
 
 
 def _check_keys(tbl: dict, allowed: set, where: str) -> None:
@@ -215,7 +224,9 @@ def parse_campaign(data: dict, source: str = "<dict>", base_dir: str = ".") -> C
         raise CampaignError("a campaign must be a TOML table")
     inline = {"scenario", "noise", "plant", "events"}
     _check_keys(
-        data, {"campaign", "controllers", "parameters", "requirements", "search", "replay", "crosscheck"} | inline, ""
+        data,
+        {"campaign", "controllers", "parameters", "requirements", "search", "replay", "crosscheck", "figures"} | inline,
+        "",
     )
     c = data.get("campaign", {})
     if not isinstance(c, dict):
@@ -266,6 +277,11 @@ def parse_campaign(data: dict, source: str = "<dict>", base_dir: str = ".") -> C
         raise CampaignError("'crosscheck' must be a table")
     _check_keys(x, {"enabled"}, "crosscheck.")
     crosscheck = {"enabled": _bool(x, "enabled", "crosscheck.", True)}
+    g = data.get("figures", {})
+    if not isinstance(g, dict):
+        raise CampaignError("'figures' must be a table")
+    _check_keys(g, {"enabled"}, "figures.")
+    figures = {"enabled": _bool(g, "enabled", "figures.", True)}
     spec = CampaignSpec(
         name=name,
         flights=flights,
@@ -281,6 +297,7 @@ def parse_campaign(data: dict, source: str = "<dict>", base_dir: str = ".") -> C
         search=search,
         replay=replay,
         crosscheck=crosscheck,
+        figures=figures,
         source=source,
         base_dir=base_dir,
     )

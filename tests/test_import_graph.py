@@ -20,15 +20,21 @@ def ig():
     sys.modules.pop("import_graph", None)
 
 
+@pytest.fixture(scope="module")
+def project_graph(ig):
+    """The project's import graph, read once for the module's tests (they only read it)."""
+    return ig.build_graph()
+
+
 @pytest.mark.slow
-def test_no_cycle_between_folders(ig):
-    g = ig.build_graph()
+def test_no_cycle_between_folders(ig, project_graph):
+    g = project_graph
     assert ig.cycles(g) == [], ig.text(g)
 
 
 @pytest.mark.slow
-def test_lower_rooms_do_not_import_their_importers(ig):
-    e = ig.build_graph().edges
+def test_lower_rooms_do_not_import_their_importers(project_graph):
+    e = project_graph.edges
     assert "fcsitl.design" not in e["fcsitl.analysis"]  # analysis is below design
     assert "fcsitl.sitl" not in e["fcsitl.plant"]  # the orchestrator imports the plant, not the reverse
     assert "fcsitl.sitl" in e["fcsitl.cli"] and "fcsitl.plant" in e["fcsitl.sitl"]  # the graph is read at all
@@ -60,7 +66,7 @@ def test_command_line_check_passes_on_the_project():
     assert "no cycle between rooms" in r.stdout
 
 
-def test_architecture_doc_shows_the_current_graph(ig):
+def test_architecture_doc_shows_the_current_graph(ig, project_graph):
     text = (ROOT / "docs" / "architecture.md").read_text(encoding="utf-8")
-    assert ig.docs_block(ig.build_graph()) in text, "the graph changed: run python tools/import_graph.py --write-docs"
+    assert ig.docs_block(project_graph) in text, "the graph changed: run python tools/import_graph.py --write-docs"
     assert (ROOT / "docs" / "figures" / "import_graph.png").is_file()

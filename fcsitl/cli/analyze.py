@@ -223,8 +223,6 @@ def check_pair_options(args) -> None:
 def run_pair(args) -> int:
     import firmware_model.coeffs as schema
 
-    from ..analysis import coupled
-
     files = [f for f in args.pair.split(",") if f]
     if len(files) != 2:
         raise FcsitlError(f"--pair takes two coefficient files separated by a comma, got {args.pair!r}")
@@ -241,6 +239,8 @@ def run_pair(args) -> int:
             f"{which} = {n_lat:g} gyro samples at {sens.sample_rate_hz:g} Hz is {n_lat / sens.sample_rate_hz * 1e3:g} ms: "
             f"--pair analyses gyro latencies up to {MAX_PAIR_DELAY_S * 1e3:g} ms"
         )
+    from ..analysis import coupled  # python-control and the µ code: after the user's mistakes are refused
+
     res = coupled.analyze_pair(
         af,
         loaded,
@@ -271,8 +271,6 @@ def run(args) -> int:
         raise FcsitlError("give a coefficient FILE or --pair PITCH.json,ROLL.json")
     import firmware_model.coeffs as schema
 
-    from ..analysis.summary import analyze_controller, json_summary
-
     say = progress(args.quiet)
     c = schema.load(args.file)
     af = airframe_of(c, args.airframe)
@@ -285,6 +283,8 @@ def run(args) -> int:
 
         scn = load_scenario(args.scenario)  # a bad --scenario fails before the analysis runs
         check_gyro_range(scn, MAX_RATE_RAD_S)  # noise the firmware's gyro validation would reject
+    from ..analysis.summary import analyze_controller, json_summary  # python-control: after the refusals
+
     K = controller_of(c)
     res = analyze_controller(axis, K, c.method, robust=not args.no_robust, progress=say)
     if scn is not None:

@@ -91,10 +91,6 @@ def _without_gamma_steps(say):
 def run(args) -> int:
     import firmware_model.coeffs as schema
 
-    from ..analysis.summary import analyze_controller, json_summary
-    from ..design.hinf import GammaTest, format_gamma_table
-    from ..design.pipeline import design
-
     say = progress(args.quiet)
     mu_options = {}
     if args.mu_mode:
@@ -107,6 +103,11 @@ def run(args) -> int:
         raise FcsitlError("--mu-mode, --max-iter and --no-polish apply to --method mu only")
     if args.method != "hinf" and args.gamma is not None:
         raise FcsitlError("--gamma applies to --method hinf only")
+    # python-control, slycot and the design code: after the option mistakes are refused
+    from ..analysis.summary import analyze_controller, json_summary
+    from ..design.hinf import GammaTest, format_gamma_table
+    from ..design.pipeline import design
+
     # the text output prints the γ iteration as one table at the end: no per-step progress lines then
     design_say = say if args.json or args.gamma is not None else _without_gamma_steps(say)
     with collect_warnings() as caught:

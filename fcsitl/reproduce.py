@@ -69,10 +69,10 @@ NOTES = {
         "D-K (complex µ in the D step, like dkit) followed by a µ-K polish. Pitch iteration 1 matches Table 7 "
         "(γ 61.48 vs 61.819, µ 12.69 vs 12.638); roll's first γ is 83.9 vs Table 8's 64.57, and our Riccati test "
         "confirms that no controller reaches 64.57 on the printed Proll, so the thesis's roll D-K ran on another plant. "
-        "D-K alone stalls at RP µ 1.010 (pitch) / 0.995 (roll): its complex-µ curve is flat, while with real δ there is "
+        "D-K alone stalls at RP µ 1.012 (pitch) / 0.994 (roll): its complex-µ curve is flat, while with real δ there is "
         "slack around the plant resonance that D-K cannot see. The polish (reduce the best D-K controller to 6 states, "
         "optimize its coefficients on the real-parameter RP level sampled at the 27 points of {−1,0,1}³, keep it only if "
-        "the refined mixed-µ upper bound improves) trades that slack for low-frequency gain: RP µ 0.975 / 0.970 at order "
+        "the refined mixed-µ upper bound improves) trades that slack for low-frequency gain: RP µ 0.975 / 0.968 at order "
         "6, upper = lower bound. Our controllers are of order 6, not 22 (docs/mu.md §6, §8)."
     ),
     "di_disturbance": (

@@ -359,3 +359,24 @@ def test_searches_flown_together_each_get_their_own_data():
     for r, t in zip(res, targets, strict=True):
         np.testing.assert_allclose(r["x"], t, atol=0.02)
     assert all(ids == sorted(ids) for ids in seen) and max(len(i) for i in seen) == 3  # shared batches
+
+
+def test_designed_pairs_are_keyed_by_the_design_code(tmp_path, monkeypatch):
+    # a campaign flies the pair today's design code makes: its cached pair lives in a folder keyed
+    # by the design code's fingerprint (a pair cached by other code is not reused), under the
+    # design cache's $FCSITL_CACHE_DIR; with the cache turned off it is designed into the run
+    import fcsitl.design.cache as dcache
+    from fcsitl.campaign.engine import designed_files
+
+    af = load_airframe()
+    monkeypatch.setenv("FCSITL_CACHE_DIR", str(tmp_path / "cache"))
+    monkeypatch.setattr(dcache, "_fingerprint", "a" * 64)
+    first = designed_files("hinf", af, lambda s: None, tmp_path / "run1")
+    assert all(p.exists() and p.is_relative_to(tmp_path / "cache") for p in first.values())
+    monkeypatch.setattr(dcache, "_fingerprint", "b" * 64)
+    second = designed_files("hinf", af, lambda s: None, tmp_path / "run2")
+    assert {p.parent for p in second.values()} != {p.parent for p in first.values()}
+    assert all("b" * 16 in str(p.parent) for p in second.values())
+    monkeypatch.setenv("FCSITL_CACHE_DIR", "")
+    off = designed_files("hinf", af, lambda s: None, tmp_path / "run3")
+    assert all(p.parent == tmp_path / "run3" / "designed" and p.exists() for p in off.values())

@@ -208,15 +208,6 @@ def read_results(out: Path, name: str, columns: list[str] | None = None):
 
 
 # --------------------------------------------------------------------------- controllers
-def cache_dir() -> Path:
-    """Where designed controllers are cached (``FCSITL_CACHE``, else the user cache dir)."""
-    env = os.environ.get("FCSITL_CACHE")
-    if env:
-        return Path(env)
-    base = os.environ.get("XDG_CACHE_HOME") or str(Path.home() / ".cache")
-    return Path(base) / "fcsitl"
-
-
 def airframe_key(af) -> str:
     """A short hash of what an airframe *says* (every parsed field, not the file's text: comments
     and formatting do not change a design)."""
@@ -226,14 +217,25 @@ def airframe_key(af) -> str:
     return hashlib.sha256(repr(sorted(fields.items())).encode()).hexdigest()[:16]
 
 
-def designed_files(method: str, af, say) -> dict[str, Path]:
-    """The method's pair for the airframe, designed once and cached (keyed by the airframe's content)."""
-    from ..design.pipeline import default_coefficient_files
+def designed_files(method: str, af, say, out: Path) -> dict[str, Path]:
+    """The method's pair for the airframe, designed once and cached.
 
-    d = cache_dir() / "controllers" / f"{af.name}-{airframe_key(af)}-{af.loop_rate_hz:g}hz"
+    The folder is keyed by the airframe's content, the loop rate and the design code's
+    fingerprint (:func:`fcsitl.design.cache.code_fingerprint`: the design sources and the numeric
+    libraries' versions), under the design cache (``$FCSITL_CACHE_DIR``, see
+    :mod:`fcsitl.design.cache`): a pair designed by other code is never flown. With the cache
+    turned off (``FCSITL_CACHE_DIR=""``) the pair is designed into ``out/designed``.
+    """
+    from ..design.cache import cache_dir, code_fingerprint, default_coefficient_files
+
+    root = cache_dir()
+    if root is None:
+        d = out / "designed"
+    else:
+        d = root / "controllers" / f"{af.name}-{airframe_key(af)}-{code_fingerprint()[:16]}-{af.loop_rate_hz:g}hz"
     present = all((d / f"{method}_{a}.json").exists() for a in AXES)
     if not present:
-        say(f"designing the {method} pair (once; cached in {d})" + (" - µ takes minutes" if method == "mu" else ""))
+        say(f"designing the {method} pair (once; cached in {d})" + (" - µ takes a minute" if method == "mu" else ""))
     return default_coefficient_files(d, airframe=af, method=method)
 
 
@@ -242,7 +244,7 @@ def resolve_controllers(spec: CampaignSpec, af, out: Path, say) -> dict[str, dic
     res = {}
     for name, v in spec.controllers.items():
         if isinstance(v, str):
-            files = designed_files(v, af, say)
+            files = designed_files(v, af, say, out)
         else:
             files = {}
             assert isinstance(v, list)

@@ -256,26 +256,29 @@ def test_header_links_from_cpp_and_survives_fma_contraction(tmp_path):
     assert subprocess.run([str(tmp_path / "use")]).returncode == 0
 
 
-def _mu_pitch_reduced(full, order):
+def _mu_pitch_reduced(K, order):
     from fcsitl.airframe import load_airframe
     from fcsitl.design.pipeline import to_document
 
     af = load_airframe()
-    return to_document("mu", af.axis("pitch"), full.K, airframe=af, rate_hz=af.loop_rate_hz, order=order)
+    return to_document("mu", af.axis("pitch"), K, airframe=af, rate_hz=af.loop_rate_hz, order=order)
 
 
 @needs_cc
 @pytest.mark.slow
 @pytest.mark.parametrize("order", [None, 8], ids=["full", "reduced8"])
-def test_mu_controllers_export_compile_and_pass(order, tmp_path, mu_pitch_doc):
-    """µ-synthesis controllers (D-K iteration, order up to 22) and a balanced-truncation reduction."""
+def test_mu_controllers_export_compile_and_pass(order, tmp_path, mu_pitch_doc, mu_pitch_dk):
+    """µ-synthesis controllers: the polished one `fcsitl design --method mu` writes (order 6), and
+    the D-K iteration's own controller (order 28) reduced to 8 states by balanced truncation."""
     pytest.importorskip("fcsitl.design.musyn", reason="µ-synthesis (fcsitl.design.musyn) has not landed yet")
     if order is not None:
         pytest.importorskip(
             "fcsitl.design.reduce", reason="controller reduction (fcsitl.design.reduce) has not landed yet"
         )
     # the D-K run of `fcsitl design --method mu --axis pitch`, shared with test_musyn_pitch (conftest)
-    out = mu_pitch_doc if order is None else _mu_pitch_reduced(mu_pitch_doc, order)
+    _, info = mu_pitch_dk
+    assert info["dk_controller"].nstates > 8  # a reduction that removes states
+    out = mu_pitch_doc if order is None else _mu_pitch_reduced(info["dk_controller"], order)
     c = fc.validate(out.doc, f"mu_pitch_{order or 'full'}.json")
     (e,) = export_c([c], prefix="mu_pitch")
     res = _selftest(e, tmp_path)

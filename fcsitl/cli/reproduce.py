@@ -122,6 +122,9 @@ def run(args) -> int:
             on_pair=on_pair,
         )
         t_numbers = time.perf_counter() - t0
+        left = sum(not f.done() for f in (*plots.values(), *pair_plots.values()))
+        if left:
+            say(f"every number in after {t_numbers:.1f} s; waiting for {left} figure task(s)")
         pool.wait([*plots.values(), *pair_plots.values()], every=True)
         figs = [f for key in rep["results"] for f in plots[key].result()[0]] if plots else []
         if pair_plots:

@@ -13,24 +13,35 @@ from shared_results import run_root, shared_result
 
 from fcsitl.airframe import load_airframe
 
-#: modules whose tests take longest, started first so that the workers finish together (order only)
+#: modules whose tests take longest, started first so that the workers finish together (order only;
+#: pyproject.toml passes --no-loadscope-reorder, else pytest-xdist would start the modules with the
+#: most tests first and leave a long module of few tests, such as a D-K iteration, for the end).
+#: Measured test time per module, largest first (2026-12-15, --durations=0 on 2 workers).
 LONGEST_FIRST = (
     "test_musyn_pitch.py",  # computes the shared pitch D-K (test_export_c reads it later)
     "test_musyn.py",  # the roll D-K, on the other worker meanwhile
-    "test_rotor_plant.py",  # test_second_order_servo_limits: ~1.6 million Euler steps in Python
+    "test_interrupt_sitl.py",  # 20 interrupted SITL runs
+    "test_cli_design.py",
+    "test_verdict_sitl.py",
     "test_coupled.py",
+    "test_sitl_e2e.py",
     "test_campaign.py",
     "test_campaign_cluster.py",
-    "test_asflown.py",
-    "test_sitl_e2e.py",
-    "test_cli_design.py",
-    "test_export_c.py",
-    "test_batch_sitl.py",
-    "test_reduce.py",
-    "test_can_sitl.py",
     "test_firmware_link.py",
-    "test_reproduce.py",
+    "test_reduce.py",
+    "test_export_c.py",  # after test_musyn_pitch: the pitch D-K is computed by then
     "test_security.py",
+    "test_reproduce.py",
+    "test_rotor_batch.py",
+    "test_batch_sitl.py",
+    "test_asflown.py",
+    "test_sitl_files.py",
+    "test_campaign_mu.py",
+    "test_signing.py",
+    "test_mu_analysis.py",
+    "test_rotor_sitl.py",
+    "test_signing_sitl.py",
+    "test_can_sitl.py",
 )
 
 

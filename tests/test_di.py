@@ -61,8 +61,10 @@ def test_analyze_takes_the_controller_of_the_file(af, tmp_path):
     path = tmp_path / "di_pitch_slow.json"
     schema.dump(design("di", "pitch", airframe=dataclasses.replace(af, axes={**af.axes, "pitch": slow})).doc, path)
     assert schema.load(path).doc["airframe"] == af.name
+    # (--no-as-flown: the step figures compared here are the linear analysis's; the as-flown flights of
+    # a DI file are test_cli_design.test_analyze_json's)
     r = subprocess.run(
-        [sys.executable, "-m", "fcsitl", "analyze", str(path), "--json", "--no-robust", "-q"],
+        [sys.executable, "-m", "fcsitl", "analyze", str(path), "--json", "--no-robust", "--no-as-flown", "-q"],
         capture_output=True,
         text=True,
         timeout=300,

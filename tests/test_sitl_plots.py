@@ -93,15 +93,19 @@ def test_the_annotations_are_drawn(tmp_path, monkeypatch):
         return real_savefig(fig, *a, **k)
 
     monkeypatch.setattr(plt.Figure, "savefig", capture)
+    # a diverged pitch axis too: the attitude bound it crossed is drawn (a flight's stability check)
+    diverged = {"bound": 1.0, "value": 1.6, "passed": False, "attitude_bound_rad": 0.8}
+    checks = [*SUMMARY["requirements"]["checks"], {"name": "stability", "axes": {"pitch": diverged}}]
     plot_flight(
         list(COLUMNS),
         flight(),
         tmp_path,
         limits={"pitch": (-1, 1), "roll": (-1, 1)},
-        summary=SUMMARY,
+        summary={**SUMMARY, "requirements": {"checks": checks}},
         slew={"pitch": 20.0, "roll": 20.0},
     )
     assert "overshoot 44.3 % (<= 20 %)" in texts
     assert "settled 1.32 s" in texts  # (no settling requirement in this summary: no bound shown)
     assert "not recovered (<= 1 s)" in texts
     assert "overshoot bound 20 %" in texts and "slew limit ±20 /s" in texts
+    assert "divergence bound ±46 deg" in texts  # 0.8 rad

@@ -67,8 +67,7 @@ def test_dynamic_inversion_diverges_and_fails_naming_the_divergence_requirement(
     """The user's report: DI on both axes, the default scenario: the attitude runs away after the
     5 s disturbance step (the inversion's integrator-free pole at s = 0). Was ok: true, exit 0."""
     coeffs = f"{designs['di_pitch']},{designs['di_roll']}"
-    # with its figures: the divergence bound is drawn only for a diverged flight
-    code, s, err = sitl("--coeffs", coeffs, "--out", tmp_path / "run", "--figures", "wait", timeout=300)
+    code, s, err = sitl("--coeffs", coeffs, "--out", tmp_path / "run", timeout=300)
     assert code == EXIT_REQUIREMENT, err
     assert not s["ok"] and s["exit_code"] == EXIT_REQUIREMENT
     assert s["requirements"]["source"] == "default"  # no [requirements] table: divergence is enforced anyway

@@ -30,7 +30,8 @@ def test_as_flown_equals_a_sitl_flight(af, hinf, hinf_files):
     assert code == 0, err
     scn = load_scenario("default")
     for axis in ("pitch", "roll"):
-        m = as_flown(axis, hinf, af, scn, ideal_servo_variant=False)["metrics"]
+        # (only the as-flown metrics are compared: the ideal-servo and linear-range variants not flown)
+        m = as_flown(axis, hinf, af, scn, ideal_servo_variant=False, linear_range_variant=False)["metrics"]
         s = summary["axes"][axis]
         flown = {
             "overshoot_pct": s["step"]["overshoot_pct"],

@@ -97,6 +97,7 @@ def _arm(gcs):
 
 
 # ------------------------------------------------------------------------- lockstep
+@pytest.mark.slow
 def test_lockstep_answers_one_for_one(files, tmp_path):
     stats = tmp_path / "stats.json"
     with FirmwareProcess(

@@ -87,6 +87,7 @@ def test_cli_reproduce_with_workers(tmp_path, capsys):
     assert "--jobs must be at least 1" in capsys.readouterr().err
 
 
+@pytest.mark.slow
 def test_cli_json_reports_the_phases(tmp_path, capsys):
     import json
 

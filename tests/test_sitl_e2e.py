@@ -89,6 +89,7 @@ def tlog_counts(path):
     return counts
 
 
+@pytest.mark.slow
 def test_default_controllers_end_to_end(tmp_path):
     """No --coeffs: the shipped default H-infinity pair is designed/loaded and flown."""
     out = tmp_path / "run"

@@ -150,6 +150,7 @@ def main(argv=None) -> int:
         "wall_s": wall,
         "cpu_s": {k: statistics.median(r["cpu_s"] for r in v) for k, v in runs.items()},
         "load_1min": {k: [round(r["load_1min"], 2) for r in v] for k, v in runs.items()},
+        "runs": {k: [{x: r[x] for x in ("wall_s", "cpu_s", "load_1min")} for r in v] for k, v in runs.items()},
         "ratio_after_before": wall["after"] / wall["before"],
         "rows": cmp,
         "after_phases": runs["after"][-1]["phases"],

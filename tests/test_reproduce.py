@@ -95,7 +95,11 @@ def test_cli_json_reports_the_phases(tmp_path, capsys):
 
     # --jobs 1: the same task graph in this process (figures drawn as soon as their numbers are in)
     assert main(["reproduce", "--methods", "di", "--jobs", "1", "--out", str(tmp_path), "-q", "--json"]) == 0
-    out = json.loads(capsys.readouterr().out)
+    cap = capsys.readouterr()
+    out = json.loads(cap.out)
+    # a Python warning is one 'warning:' line without a source path (DI's model raises one)
+    assert "Warning:" not in cap.err and ".py:" not in cap.err
+    assert any(line.startswith("warning: ") for line in cap.err.splitlines())
     ph = out["phases"]
     assert len(out["figures"]) == 4 and ph["workers"] == 1 and ph["imports_s"] >= 0
     assert set(ph["jobs"]) == {"di pitch", "di roll"} and set(ph["pairs"]) == {"di"}

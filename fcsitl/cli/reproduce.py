@@ -81,8 +81,26 @@ def _pair_figures(res: dict, folder: Path, tag: str) -> tuple[list[str], float]:
     return write_figures(res, folder, tag=tag), time.perf_counter() - t0
 
 
+def _one_line_warnings() -> None:
+    """Python warnings as one ``warning:`` line each on stderr (no source path), once per message
+    and process; the forked workers inherit it (like ``fcsitl design``'s warning lines)."""
+    import sys
+    import warnings
+
+    seen: set[str] = set()
+
+    def show(message, category, filename, lineno, file=None, line=None):
+        msg = str(message)
+        if msg not in seen:
+            seen.add(msg)
+            print(f"warning: {msg}", file=sys.stderr)
+
+    warnings.showwarning = show
+
+
 def run(args) -> int:
     t_run = time.perf_counter()
+    _one_line_warnings()
     from ..reproduce import PAIR_PLOT_PRIORITY, PLOT_PRIORITY, markdown, reproduce
     from ..workers import PriorityPool
 

@@ -1166,34 +1166,12 @@ def mu_k_polish(
         k = np.polyval(num, ss_) / np.polyval(den, ss_)
         M = (p11 + p12 * (k / (1.0 - p22 * k))[:, None, None] * p21)[None]
         Dl = (dl / t)[:, None, :] if pairs is None else (dl[pairs[:, 0]] / t)[None]
-        return _perf_level(M, Dl)
-
-    def _perf_level(M, Dl):
         M11, M12, M21, M22 = M[..., :nr, :nr], M[..., :nr, nr:], M[..., nr:, :nr], M[..., nr:, nr:]
         X = np.linalg.solve(np.eye(nr) - M11 * Dl[..., None, :], M12)  # (I - M11 Δ)^-1 M12
         F = M22 + (M21 * Dl[..., None, :]) @ X
         if 1 in F.shape[-2:]:
             return np.sqrt(np.sum(np.abs(F) ** 2, axis=(-2, -1)))
         return np.linalg.norm(F, ord=2, axis=(-2, -1))
-
-    def pair_levels_rows(X, pairs, cache):
-        """``levels_at(x[:-1], x[-1], pairs, cache)`` for every row ``x`` of ``X`` (k, npar + 1) at
-        once → (k, npairs): the same operations, batched over the rows (SLSQP's differences)."""
-        ss_, p11, p12, p21, p22 = cache
-        num = np.repeat(num0[None, :], len(X), axis=0)
-        den = np.repeat(den0[None, :], len(X), axis=0)
-        num[:, inum] = num0[inum] * np.exp(X[:, : len(inum)])
-        den[:, iden] = den0[iden] * np.exp(X[:, len(inum) : -1])
-        kn = np.zeros((len(X), len(ss_)), complex)
-        for c in num.T:  # Horner, as numpy.polyval
-            kn = kn * ss_ + c[:, None]
-        kd = np.zeros((len(X), len(ss_)), complex)
-        for c in den.T:
-            kd = kd * ss_ + c[:, None]
-        k = kn / kd
-        M = p11 + p12 * (k / (1.0 - p22 * k))[..., None, None] * p21
-        Dl = dl[pairs[:, 0]][None] / X[:, -1][:, None, None]
-        return _perf_level(M, Dl)
 
     def worst_poles(X):
         """Largest real part of the closed-loop poles over the sampled δ (scaled by 1/t) for every
@@ -1281,9 +1259,7 @@ def mu_k_polish(
 
         bounds = [(pi - tr, pi + tr) for pi in p] + [(0.5 * t, 2.0 * t)]
 
-        def cons_jac(x, pairs=pairs, cache=cache, bounds=bounds):
-            if not vector_perf:  # a matrix performance channel: SLSQP's own differences, batched
-                return _slsqp_jacobian(lambda X: X[:, -1:] - pair_levels_rows(X, pairs, cache), x, bounds)
+        def cons_jac(x, pairs=pairs, cache=cache):
             ss_, p11, p12, p21, p22 = cache
             _, J = _rp_levels_and_gradient(x, ss_, p11, p12, p21, p22, num0, den0, inum, iden, dl[pairs[:, 0]])
             J = -J
@@ -1299,7 +1275,8 @@ def mu_k_polish(
                 np.r_[p, t],
                 method="SLSQP",
                 constraints=[
-                    {"type": "ineq", "fun": cons, "jac": cons_jac},
+                    # a matrix performance channel: SLSQP's own differences of the levels
+                    {"type": "ineq", "fun": cons, "jac": cons_jac} if vector_perf else {"type": "ineq", "fun": cons},
                     {"type": "ineq", "fun": scon, "jac": scon_jac},
                 ],
                 bounds=bounds,

@@ -18,7 +18,7 @@ import sys
 import time
 
 import pytest
-from test_interrupt_sitl import SCENARIO, Watcher, check_folder, processes_using
+from test_interrupt_sitl import Watcher, check_folder, processes_using, sitl_inputs
 
 from fcsitl.plant import protocol
 
@@ -27,13 +27,7 @@ pytestmark = pytest.mark.slow  # a few SITL starts
 
 @pytest.fixture(scope="module")
 def setup(tmp_path_factory):
-    from fcsitl.design.pipeline import default_coefficient_files
-
-    d = tmp_path_factory.mktemp("early")
-    files = default_coefficient_files(d / "coeffs")
-    scn = d / "s.toml"
-    scn.write_text(SCENARIO)
-    return f"{files['pitch']},{files['roll']}", scn
+    return sitl_inputs(tmp_path_factory.mktemp("early"))
 
 
 def start(coeffs, scn, out):

@@ -59,15 +59,19 @@ def instants():
     return [(KINDS[i % len(KINDS)], rng.choice(ANCHORS), rng.uniform(0.0, 0.4)) for i in range(N_INSTANTS)]
 
 
-@pytest.fixture(scope="module")
-def setup(tmp_path_factory):
+def sitl_inputs(d: Path) -> tuple[str, Path]:
+    """The default H∞ pair (``--coeffs`` value) and the short scenario file, written into ``d``."""
     from fcsitl.design.pipeline import default_coefficient_files
 
-    d = tmp_path_factory.mktemp("interrupt")
     files = default_coefficient_files(d / "coeffs")
     scn = d / "s.toml"
     scn.write_text(SCENARIO)
     return f"{files['pitch']},{files['roll']}", scn
+
+
+@pytest.fixture(scope="module")
+def setup(tmp_path_factory):
+    return sitl_inputs(tmp_path_factory.mktemp("interrupt"))
 
 
 def processes_using(path: Path) -> list[int]:

@@ -361,22 +361,11 @@ def f_setpoints(ctx: Ctx) -> dict:
 
 
 def order_file(ctx: Ctx, n: int) -> Path:
-    """A stable n-state pitch controller (diagonal 0.5), built by this tree (as tools/bad_files.py)."""
-    from firmware_model import coeffs
-    from firmware_model.testing import pi_doc
+    """A stable n-state pitch controller (diagonal 0.5), built by this tree (tools/bad_files.py)."""
+    from tools.bad_files import order_doc
 
-    d = pi_doc(axis="pitch")
-    d.pop("sha256")
-    d.update(airframe="joker3", method="hinf")
-    d["provenance"] = {"airframe_source": "shipped:joker3"}
-    A = [[0.0] * n for _ in range(n)]
-    for i in range(n):
-        A[i][i] = 0.5
-    d["discrete"].update(A=A, B=[[0.001]] * n, C=[[1.0] * n])
-    d.pop("anti_windup", None)
-    d.pop("continuous", None)
     p = ctx.tmp / f"order{n}.json"
-    p.write_text(json.dumps(coeffs.finalize(d)))
+    p.write_text(json.dumps(order_doc(n)))
     return p
 
 

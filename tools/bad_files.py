@@ -83,6 +83,12 @@ def _order(n: int) -> Callable[[dict], None]:
     return mutate
 
 
+def order_doc(n: int) -> dict:
+    """A finalized, stable ``n``-state pitch controller document (diagonal 0.5, the oversized-file
+    cases' shape; tools/attack_results.py builds its step-budget files with it)."""
+    return _doc(_order(n))
+
+
 def _nan(p: Path) -> Path:
     d = _doc()
     d["discrete"]["A"][0][0] = float("nan")

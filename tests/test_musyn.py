@@ -125,6 +125,26 @@ def test_initial_controller_is_analyzed_first():
         dk_iteration(P, initial_controller=-K0, max_iter=1)
 
 
+def test_iteration_rows_mixed_peak_is_the_full_sweeps_maximum():
+    # the iteration rows' mixed-µ peak stops its sweep early (frequencies in decreasing order of
+    # the complex bound, until the complex bound is below the mixed maximum found): it must be the
+    # maximum of the full AB13MD sweep, on a D-K iterate (iteration 1's loop, and a D-scaled one)
+    from fcsitl.analysis.mu import complexified, mu_upper, parse_blocks
+    from fcsitl.design.musyn import _mixed_grid_peak, mu_grid
+
+    blocks = parse_blocks(RP_BLOCKS)
+    P = generalized_plant(AF.axis("pitch"))
+    K1, _ = hinf_kstep(P)
+    one = ct.ss([], [], [], [[1.0]])
+    Ds = [ct.ss(ct.tf([1.0, 2.0], [1.0, 20.0])), 3.0 * one, 0.5 * one, one]
+    K2, _ = hinf_kstep(scaled_plant(P, Ds, RP_BLOCKS))
+    for K in (K1, K2):
+        Mf = frequency_response(P.lft(K), W)
+        up_c, _ = mu_grid(Mf, complexified(blocks))
+        full = max(mu_upper(Mf[k], blocks).value for k in range(len(W)))
+        assert _mixed_grid_peak(Mf, up_c, blocks) == full
+
+
 def test_batched_fit_jacobian_is_scipys_two_point_jacobian():
     # fit_dscale passes least_squares its own Jacobian: scipy's '2-point' steps and bound
     # handling with the perturbed points evaluated at once; it must be the same numbers (so the

@@ -720,6 +720,39 @@ def d_step(
 _ONE = ct.ss([], [], [], [[1.0]])
 
 
+def _mixed_grid_peak(Mf: np.ndarray, up_complex: np.ndarray, blocks) -> float:
+    """Largest mixed-µ upper bound (AB13MD, real blocks real) of ``Mf`` over the grid.
+
+    The frequencies are visited in decreasing order of ``up_complex`` (the complex-µ bound of the
+    same matrices, real blocks taken as complex) and the sweep stops at the first frequency whose
+    complex bound does not exceed the largest mixed bound found: there and at every frequency
+    after it the mixed bound is at most the complex one, so the maximum is already found. The
+    value is the maximum of the full sweep as long as AB13MD's mixed bound of a matrix does not
+    exceed its complex bound (the mixed bound's D, G scalings include the complex bound's; at
+    all 2040 frequencies of the pitch D-K's analyses it was lower by 1.9e-8 or more, and
+    ``tests/test_musyn.py`` compares the two on a closed loop).
+
+    Parameters
+    ----------
+    Mf : (nf, p, m) complex array
+        Closed-loop response on the grid.
+    up_complex : (nf,) array
+        Its complex-µ upper bound at each frequency.
+    blocks : block structure
+        The mixed structure.
+
+    Returns
+    -------
+    float
+    """
+    run = -np.inf
+    for k in np.argsort(-up_complex, kind="stable"):
+        if up_complex[k] <= run:
+            break
+        run = max(run, mu_upper(Mf[k], blocks).value)
+    return float(run)
+
+
 def dk_iteration(
     P: ct.StateSpace,
     nmeas: int = 1,
@@ -803,7 +836,7 @@ def dk_iteration(
     t_iter = time.perf_counter()
     for it in range(1, opts.max_iter + 1):
         K, up_c, Mf = state.K, state.up, state.Mf
-        up_mixed = up_c if mode == "mixed" else np.array([mu_upper(Mf[k], blocks).value for k in range(len(omega))])
+        peak_mixed = float(up_c.max()) if mode == "mixed" else _mixed_grid_peak(Mf, up_c, blocks)
         peak = state.peak
         row = {
             "iteration": it,
@@ -811,7 +844,7 @@ def dk_iteration(
             "dscale_order": int(2 * sum(orders)),
             "gamma": float(state.gamma),
             "peak_mu": peak,
-            "peak_mu_mixed": float(up_mixed.max()),
+            "peak_mu_mixed": peak_mixed,
             "peak_frequency_rad_s": float(omega[int(up_c.argmax())]),
             "fit_orders": list(orders[:-1]),
             "candidates_tried": n_candidates,

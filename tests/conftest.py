@@ -83,6 +83,30 @@ def design_cache(tmp_path_factory):
         os.environ["FCSITL_CACHE_DIR"] = old
 
 
+@pytest.fixture(scope="session", autouse=True)
+def bytecode_cache(tmp_path_factory):
+    """One bytecode cache for the Python processes the tests start (``PYTHONPYCACHEPREFIX``, a
+    folder of this run shared by the workers; bytecode written there even when the environment
+    says ``PYTHONDONTWRITEBYTECODE``, and nowhere else: not into the checkout).
+
+    The suite starts some 400 interpreters (each SITL flight three: orchestrator, firmware,
+    plant; the CLI tests one each). Without a cache each of them compiled the project's modules
+    from source again (about 0.05 s of CPU per process, 0.15 s per flight); with it only the
+    first process that imports a module compiles it. Compiled code is the same code: Python
+    checks each cached file against its source's size and time stamp and recompiles a stale one.
+    The test workers themselves are unaffected (started before this fixture)."""
+    names = ("PYTHONPYCACHEPREFIX", "PYTHONDONTWRITEBYTECODE")
+    old = {k: os.environ.get(k) for k in names}
+    os.environ["PYTHONPYCACHEPREFIX"] = str(run_root(tmp_path_factory) / "pycache")
+    os.environ.pop("PYTHONDONTWRITEBYTECODE", None)
+    yield
+    for k, v in old.items():
+        if v is None:
+            os.environ.pop(k, None)
+        else:
+            os.environ[k] = v
+
+
 @pytest.fixture(scope="session")
 def mu_pitch_dk(tmp_path_factory):
     """``(K, info)`` of the D-K iteration with the µ-K polish on the pitch axis: exactly what

@@ -22,7 +22,6 @@ from typing import Any
 
 os.environ.setdefault("MAVLINK20", "1")
 
-from pymavlink import mavutil  # noqa: E402
 from pymavlink.dialects.v20 import common as mavlink  # noqa: E402
 
 from .. import axes  # noqa: E402
@@ -153,6 +152,8 @@ def connection(address: str, *, source_system: int, source_component: int, **kw:
 
     Returns a ``pymavlink.mavutil`` connection (pymavlink ships no type stubs, hence ``Any``).
     """
+    from pymavlink import mavutil
+
     return mavutil.mavlink_connection(
         address,
         source_system=source_system,
@@ -161,6 +162,18 @@ def connection(address: str, *, source_system: int, source_component: int, **kw:
         robust_parsing=True,
         **kw,
     )
+
+
+def __getattr__(name: str) -> Any:
+    """``contract.mavutil``: imported when first asked for. The firmware, the plant and the
+    orchestrator speak through the dialect module (:data:`mavlink`) alone; ``pymavlink.mavutil``
+    (its connection classes, and two more dialect modules it loads) cost every process about
+    20 ms of start-up for nothing."""
+    if name == "mavutil":
+        from pymavlink import mavutil
+
+        return mavutil
+    raise AttributeError(f"module {__name__!r} has no attribute {name!r}")
 
 
 def quaternion_from_euler(roll: float, pitch: float, yaw: float = 0.0) -> list[float]:
@@ -232,5 +245,4 @@ __all__ = [
     "parse_address",
     "quaternion_from_euler",
     "mavlink",
-    "mavutil",
 ]

@@ -94,7 +94,9 @@ def bytecode_cache(tmp_path_factory):
     from source again (about 0.05 s of CPU per process, 0.15 s per flight); with it only the
     first process that imports a module compiles it. Compiled code is the same code: Python
     checks each cached file against its source's size and time stamp and recompiles a stale one.
-    The test workers themselves are unaffected (started before this fixture)."""
+    The test workers themselves are unaffected (started before this fixture). A process started
+    under a file-size limit must not write into the cache (``test_sitl_files.run_limited``): a
+    bytecode file cut short at the limit is renamed into place like a complete one."""
     names = ("PYTHONPYCACHEPREFIX", "PYTHONDONTWRITEBYTECODE")
     old = {k: os.environ.get(k) for k in names}
     os.environ["PYTHONPYCACHEPREFIX"] = str(run_root(tmp_path_factory) / "pycache")

@@ -8,6 +8,7 @@ Python ignores SIGXFSZ, so the error reaches the writer.
 from __future__ import annotations
 
 import json
+import os
 import resource
 import subprocess
 import sys
@@ -67,10 +68,17 @@ def quiet_sitl_argv(tmp_path, coeffs, out, figures):
 
 
 def run_limited(argv, limit_bytes, timeout=180):
+    """Run ``argv`` (and its children) under a file-size limit of ``limit_bytes``.
+
+    They read the run's bytecode cache (conftest ``bytecode_cache``) but write nothing into it: a
+    bytecode file cut short at the limit (a short write, not an error) would be renamed into place
+    and break every later process that imports that module."""
+
     def limit():
         resource.setrlimit(resource.RLIMIT_FSIZE, (limit_bytes, limit_bytes))
 
-    return subprocess.run(argv, capture_output=True, text=True, timeout=timeout, preexec_fn=limit)
+    env = dict(os.environ, PYTHONDONTWRITEBYTECODE="1")
+    return subprocess.run(argv, capture_output=True, text=True, timeout=timeout, preexec_fn=limit, env=env)
 
 
 def test_a_full_disk_is_one_line_per_file_and_the_complete_files_stay(tmp_path, coeffs):

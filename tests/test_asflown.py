@@ -46,6 +46,7 @@ def test_as_flown_equals_a_sitl_flight(af, hinf, hinf_files):
             assert m[k] == pytest.approx(v, rel=1e-9, abs=1e-9), (axis, k)
 
 
+@pytest.mark.slow
 def test_ideal_servo_flight_is_close_to_the_linear_model_and_the_servo_explains_the_rest(af, hinf):
     """H∞ pitch: the linear analysis says 14.9 % overshoot, the SITL flies 21.7 % (issue 13). With an
     ideal servo the flight differs from the linear model only by the discrete controller and the

@@ -61,7 +61,8 @@ PARAMS = {
             {"airframe": {"axes.roll.natural_frequency_rad_s": [12.0, 18.0]}},
             marks=pytest.mark.slow,
         ),
-        ("default", "di", {}),  # attitude inputs: the firmware's attitude from the float32 quaternion
+        # attitude inputs: the firmware's attitude from the float32 quaternion
+        pytest.param("default", "di", {}, marks=pytest.mark.slow),
     ],
 )
 def test_batch_flight_equals_scalar_flight(af, coeff_dir, scenario, method, extra):

@@ -16,6 +16,7 @@ from fcsitl.campaign.spec import load_campaign
 from firmware_model import coeffs as schema
 
 
+@pytest.mark.slow
 def test_first_unstable_flight_agrees_with_the_robstab_margin(hinf):  # noqa: F811
     """H-inf pitch: robstab margin k = 1/max mu = 1.342 along delta* (continuous loop); the campaign's
     bisection flies the sampled loop (400 Hz) and must agree to 1 % (measured: 0.9927 k, the
@@ -30,6 +31,7 @@ def test_first_unstable_flight_agrees_with_the_robstab_margin(hinf):  # noqa: F8
     np.testing.assert_allclose(np.array(r["direction"]) * r["robstab_margin"], r["worst_delta"], rtol=1e-12)
 
 
+@pytest.mark.slow
 def test_campaign_replays_its_worst_cases_and_reports_the_deviation(tmp_path, hinf):  # noqa: F811
     f = campaign_file(
         tmp_path,

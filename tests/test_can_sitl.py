@@ -172,6 +172,7 @@ def test_can_logs_decode_as_array_command_and_status(runs):
     assert f["status_timeouts"] == 0 and not f["failsafe"] and sc["run"]["servo_failsafes"] == 0
 
 
+@pytest.mark.slow
 def test_injected_frame_loss_is_counted_not_fatal(tmp_path, coeffs):
     scn = tmp_path / "s.toml"
     scn.write_text(SCN.format(dur=1.0))

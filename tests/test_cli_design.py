@@ -38,6 +38,7 @@ def test_design_lsdp_emax_json(tmp_path):
     assert r.stderr == ""
 
 
+@pytest.mark.slow
 def test_analyze_json(tmp_path):
     f = tmp_path / "d.json"
     assert fcsitl("design", "--method", "di", "--axis", "pitch", "-o", str(f), "-q", "--no-analysis").returncode == 0

@@ -308,6 +308,7 @@ def test_decoupled_mu_equals_per_axis_robust_stability(af, files):
     assert m["lower"] == pytest.approx(ref, rel=0.02)
 
 
+@pytest.mark.slow
 def test_method_comparison_section(af, files):
     """The thesis comparison's section: one row per method with its tolerated coupling, servo
     bandwidth and latency (the numbers of analyze_pair), searches without a limit said so."""

@@ -53,7 +53,8 @@ def _arm(gcs: Peer, timeout: float = 20.0) -> None:
     raise AssertionError("the firmware did not arm")
 
 
-@pytest.mark.parametrize("mode", ["lockstep", pytest.param("realtime", marks=pytest.mark.slow)])
+@pytest.mark.slow
+@pytest.mark.parametrize("mode", ["lockstep", "realtime"])
 def test_floods_do_not_stall_the_armed_loop_and_are_counted(tmp_path, mode):
     coeffs = tmp_path / "pi_pitch.json"
     coeffs.write_text(json.dumps(pi_doc(0.5, 2.0, axis="pitch")))

@@ -72,6 +72,7 @@ def test_worker_processes_give_the_same_rows(rep):
     assert set(par["results"]) == set(rep["results"])
 
 
+@pytest.mark.slow
 def test_cli_reproduce_with_workers(tmp_path, capsys):
     from fcsitl.cli.main import main
 

@@ -76,7 +76,7 @@ def _with_servo_and_gyro_errors(af):
 
 
 @pytest.mark.parametrize("errors", [False, True], ids=["ideal_gyro", "servo_and_gyro_errors"])
-@pytest.mark.parametrize("servo", ["first_order", "ideal"])
+@pytest.mark.parametrize("servo", [pytest.param("first_order", marks=pytest.mark.slow), "ideal"])
 @pytest.mark.parametrize("delay", [0.0, 0.0037, 0.0051])
 def test_batch_plant_is_the_scalar_coupled_plant(coupled_af, servo, delay, errors):
     """Three identical flights of the batch plant and the scalar coupled plant (rotor with every

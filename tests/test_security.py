@@ -62,6 +62,7 @@ def test_non_loopback_link_needs_a_key(tmp_path, pitch_file):
 
 
 # ------------------------------------------------------------------------- MAVLink 1
+@pytest.mark.slow
 def test_mavlink1_is_refused_on_both_links(tmp_path, pitch_file):
     stats = tmp_path / "stats.json"
     with FirmwareProcess(["--coeffs", pitch_file, "--stats-file", str(stats)]) as fw:

@@ -63,6 +63,7 @@ def test_key_file_rules(tmp_path):
         assert words in msg, (label, msg)
 
 
+@pytest.mark.slow
 def test_keygen_writes_a_private_key_and_its_passphrase(tmp_path):
     key = tmp_path / "fw.key"
     env = dict(os.environ)
@@ -257,6 +258,7 @@ def _value(peer, name, timeout=2.0):
     return None if m is None else m.param_value
 
 
+@pytest.mark.slow
 def test_firmware_refuses_wrong_key_no_key_and_replay(tmp_path, pitch_file):
     key = _key_file(tmp_path / "fw.key")
     stats = tmp_path / "stats.json"

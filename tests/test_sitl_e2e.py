@@ -279,6 +279,7 @@ def test_malformed_scenario_is_refused(tmp_path):
     assert len(p.stderr.strip().splitlines()) == 1
 
 
+@pytest.mark.slow
 def test_nominal_response_matches_linear_closed_loop(tmp_path, coeffs):
     """Same discrete controller, same plant (ZOH, ideal servo), no noise: within 1 % of the step."""
     amp = 0.05

@@ -81,6 +81,7 @@ def run_limited(argv, limit_bytes, timeout=180):
     return subprocess.run(argv, capture_output=True, text=True, timeout=timeout, preexec_fn=limit, env=env)
 
 
+@pytest.mark.slow
 def test_a_full_disk_is_one_line_per_file_and_the_complete_files_stay(tmp_path, coeffs):
     out = tmp_path / "run"
     argv = quiet_sitl_argv(tmp_path, coeffs, out, "wait")
@@ -110,6 +111,7 @@ def test_a_full_disk_is_one_line_per_file_and_the_complete_files_stay(tmp_path, 
     assert_no_orphans(s)
 
 
+@pytest.mark.slow
 def test_summary_that_does_not_fit_is_one_line(tmp_path, coeffs):
     out = tmp_path / "run"
     argv = quiet_sitl_argv(tmp_path, coeffs, out, "none")

@@ -5,6 +5,7 @@ from __future__ import annotations
 import json
 
 import numpy as np
+import pytest
 
 from fcsitl.plant import protocol
 from fcsitl.plant.core import COLUMNS, write_csv
@@ -55,6 +56,7 @@ def test_title_names_the_controller_files_and_the_scenario():
     assert title_of(SUMMARY) == "SITL thesis (shipped:default): pitch mu_pitch.json (mu), roll open loop"
 
 
+@pytest.mark.slow
 def test_a_run_folders_figures_are_drawn_and_added_to_its_summary(tmp_path):
     write_csv(tmp_path / protocol.PLANT_CSV, flight())
     (tmp_path / protocol.SUMMARY).write_text(json.dumps(SUMMARY))

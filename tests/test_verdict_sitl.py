@@ -63,6 +63,7 @@ def scenario(tmp_path, dur=8.0, extra=""):
     return p
 
 
+@pytest.mark.slow
 def test_dynamic_inversion_diverges_and_fails_naming_the_divergence_requirement(tmp_path, designs):
     """The user's report: DI on both axes, the default scenario: the attitude runs away after the
     5 s disturbance step (the inversion's integrator-free pole at s = 0). Was ok: true, exit 0."""

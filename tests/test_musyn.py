@@ -145,6 +145,47 @@ def test_iteration_rows_mixed_peak_is_the_full_sweeps_maximum():
         assert _mixed_grid_peak(Mf, up_c, blocks) == full
 
 
+@pytest.mark.slow
+def test_lowest_gamma_first_chooses_the_in_order_candidate():
+    # the D step's candidates: all K steps first, then the µ steps in increasing order of γ; it
+    # must choose what trying them in rule order chooses (the same orders, the same iterate bit
+    # for bit, the same count), on the first two D steps of pitch
+    from fcsitl.analysis.mu import complexified, parse_blocks
+    from fcsitl.design.musyn import (
+        DKGrid,
+        DKOptions,
+        _choose_in_order,
+        _choose_lowest_gamma_first,
+        analysis_step,
+        d_step,
+        k_step,
+    )
+
+    blocks = parse_blocks(RP_BLOCKS)
+    dblocks = complexified(blocks)
+    P = generalized_plant(AF.axis("pitch"))
+    opts = DKOptions()
+    grid = DKGrid.around(W)
+    one = ct.ss([], [], [], [[1.0]])
+
+    def next_state(Ds, K=None, beat=None):
+        K, gam = k_step(P, Ds, blocks, 1, 1, opts.gamma_rel, K)
+        return analysis_step(P, K, gam, 1, 1, grid, dblocks, beat)
+
+    state = next_state([one] * len(blocks))
+    for _ in range(2):
+        fitted = [d_step(state, grid, blocks, opts, rule) for rule in (None, 1, 2, 3, 4)]
+        fitted = [fs for fs in fitted if fs is not None]
+        a, na = _choose_in_order(fitted, next_state)
+        b, nb = _choose_lowest_gamma_first(fitted, P, blocks, 1, 1, opts, grid, dblocks)
+        assert na == nb == len({tuple(fs[1]) for fs in fitted})
+        assert a[1] == b[1]
+        for name in ("up", "dd", "Mf", "Mx"):
+            np.testing.assert_array_equal(getattr(a[2], name), getattr(b[2], name))
+        assert a[2].peak == b[2].peak and a[2].gamma == b[2].gamma
+        state = a[2]
+
+
 def test_batched_fit_jacobian_is_scipys_two_point_jacobian():
     # fit_dscale passes least_squares its own Jacobian: scipy's '2-point' steps and bound
     # handling with the perturbed points evaluated at once; it must be the same numbers (so the

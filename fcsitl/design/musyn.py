@@ -612,6 +612,7 @@ def analysis_step(
     grid: DKGrid,
     dblocks,
     beat: DKState | None = None,
+    ties: bool = False,
 ) -> DKState | None:
     """The µ step: pointwise µ upper bound and D scalings of ``F_l(P, K)`` on the grid.
 
@@ -620,6 +621,7 @@ def analysis_step(
     the candidate with the lowest peak). The frequencies are visited in decreasing order of
     ``beat``'s bound, where a worse candidate usually shows first; the bound at each frequency
     does not depend on the order, so every iterate D-K keeps is the same as with a full sweep.
+    With ``ties=True`` it gives up only above ``beat.peak`` (a candidate that wins a tie).
     """
     M = P.lft(K, nu=ncon, ny=nmeas)
     if M.nstates and np.max(np.linalg.eigvals(M.A).real) >= 0:
@@ -633,7 +635,7 @@ def analysis_step(
         dd = np.empty((len(grid.omega), len(dblocks)))
         for k in np.argsort(-beat.up, kind="stable"):
             r = mu_upper(Mf[k], dblocks)
-            if not r.value < beat.peak:
+            if not (r.value <= beat.peak if ties else r.value < beat.peak):
                 return None
             up_c[k], dd[k] = r.value, r.d
     return DKState(K, gamma, Mf, frequency_response(M, grid.omega_x), up_c, dd, float(up_c.max()))
@@ -871,22 +873,11 @@ def dk_iteration(
         # D step: candidate fits (automatic per-block orders, and uniform orders 1..max_dorder);
         # each is tried through the next K step and the one with the lowest peak µ is kept
         rules = [None] + list(range(1, opts.max_dorder + 1)) if opts.candidates else [None]
-        nxt = None
-        n_candidates = 0
-        for rule in rules:
-            fs = d_step(state, grid, blocks, opts, rule)
-            if fs is None:
-                continue
-            Ds_c, orders_c, _ = fs
-            if nxt is not None and orders_c == nxt[1]:
-                continue
-            try:
-                st = next_state(Ds_c, beat=None if nxt is None else nxt[2])
-            except DesignError:
-                st = None
-            n_candidates += 1
-            if st is not None and (nxt is None or st.peak < nxt[2].peak):
-                nxt = (Ds_c, orders_c, st)
+        fitted = [fs for fs in (d_step(state, grid, blocks, opts, rule) for rule in rules) if fs is not None]
+        if len({tuple(fs[1]) for fs in fitted}) < len(fitted):
+            nxt, n_candidates = _choose_in_order(fitted, next_state)
+        else:
+            nxt, n_candidates = _choose_lowest_gamma_first(fitted, P, blocks, nmeas, ncon, opts, grid, dblocks)
         if nxt is None:
             stopped = "no D fit led to a stabilizing K step"
             break
@@ -901,6 +892,51 @@ def dk_iteration(
         out["dk_controller"] = out["polish"].pop("dk_controller")
     out["seconds"] = time.perf_counter() - t_start
     return K, out
+
+
+def _choose_in_order(fitted, next_state):
+    """The next iterate among the candidate D fits, tried in rule order: each through a K step
+    and a µ step that gives up as soon as it cannot beat the best so far; a candidate whose fit
+    orders equal the best's so far is not tried again. Returns ``((Ds, orders, state) or None,
+    number tried)``."""
+    nxt = None
+    n_candidates = 0
+    for Ds_c, orders_c, _ in fitted:
+        if nxt is not None and orders_c == nxt[1]:
+            continue
+        try:
+            st = next_state(Ds_c, beat=None if nxt is None else nxt[2])
+        except DesignError:
+            st = None
+        n_candidates += 1
+        if st is not None and (nxt is None or st.peak < nxt[2].peak):
+            nxt = (Ds_c, orders_c, st)
+    return nxt, n_candidates
+
+
+def _choose_lowest_gamma_first(fitted, P, blocks, nmeas, ncon, opts, grid, dblocks):
+    """:func:`_choose_in_order`'s choice when no two candidates have the same fit orders (then
+    every candidate is tried): all K steps first, then the µ steps in increasing order of the
+    K step's γ (an upper bound of the loop's complex µ on the grid, usually within 0.1 % of its
+    peak), so that the likely winner gets the one full sweep and the others give up at their
+    first frequency above its peak instead of each better one being swept in full. The choice
+    is the same candidate: the lowest peak, the first in rule order among equal peaks (a
+    candidate before the best in rule order gives up only above its peak, not at it); its
+    iterate is the same (each frequency's bound does not depend on the order of the sweep)."""
+    ks = []
+    for idx, (Ds_c, _orders, _) in enumerate(fitted):
+        try:
+            K, gam = k_step(P, Ds_c, blocks, nmeas, ncon, opts.gamma_rel)
+        except DesignError:
+            continue
+        ks.append((gam, idx, K))
+    nxt = None
+    for gam, idx, K in sorted(ks, key=lambda x: (x[0], x[1])):
+        beat = None if nxt is None else nxt[2]
+        st = analysis_step(P, K, gam, nmeas, ncon, grid, dblocks, beat, ties=beat is not None and idx < nxt[3])
+        if st is not None and (nxt is None or (st.peak, idx) < (nxt[2].peak, nxt[3])):
+            nxt = (fitted[idx][0], fitted[idx][1], st, idx)
+    return (None if nxt is None else nxt[:3]), len(fitted)
 
 
 def mixed_peak(P, K, nmeas, ncon, blocks, omega) -> tuple[float, float]:

@@ -103,6 +103,9 @@ def run(args) -> int:
         raise FcsitlError("--mu-mode, --max-iter and --no-polish apply to --method mu only")
     if args.method != "hinf" and args.gamma is not None:
         raise FcsitlError("--gamma applies to --method hinf only")
+    from ..airframe import load_airframe
+
+    af = load_airframe(args.airframe)  # a bad --airframe is refused here too, before the heavy imports
     # python-control, slycot and the design code: after the option mistakes are refused
     from ..analysis.summary import analyze_controller, json_summary
     from ..design.hinf import GammaTest, format_gamma_table
@@ -114,7 +117,7 @@ def run(args) -> int:
         out = design(
             args.method,
             args.axis,
-            airframe=args.airframe,
+            airframe=af,
             rate_hz=args.rate,
             gamma=args.gamma,
             factor=args.factor,
@@ -129,9 +132,6 @@ def run(args) -> int:
     say(f"wrote {path} (order {out.K.nstates}, {out.doc['sample_rate_hz']:g} Hz, sha256 {out.doc['sha256'][:12]})")
     res = None
     if not args.no_analysis:
-        from ..airframe import load_airframe
-
-        af = load_airframe(args.airframe)
         with collect_warnings(caught):
             res = analyze_controller(af.axis(args.axis), out.K, args.method, robust=False, progress=say)
     summary = (

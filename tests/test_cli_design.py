@@ -56,6 +56,7 @@ def test_analyze_json(tmp_path):
         (("design", "--method", "hinf", "--axis", "pitch", "--airframe", "nope.toml"), "neither a shipped airframe"),
         (("analyze", "missing.json"), "cannot read"),
         (("design", "--method", "lsdp", "--axis", "pitch", "--gamma", "2"), "--gamma applies"),
+        (("design", "--method", "hinf", "--axis", "pitch", "--draft"), "--draft apply to --method mu only"),
     ],
 )
 @pytest.mark.slow
@@ -147,3 +148,29 @@ def test_mu_progress_names_the_polish_in_words(monkeypatch):
     with pytest.raises(Stop):
         pipeline.design("mu", "pitch", mu_options={"polish": False, "mode": "mixed"}, progress=said.append)
     assert said == ["pitch: µ-synthesis by D-K iteration, mode mixed"]
+
+
+def test_mu_draft_passes_the_draft_options_and_an_explicit_max_iter_wins(monkeypatch, tmp_path):
+    """``design --method mu --draft`` runs the D-K iteration with musyn.DRAFT (the synthesis
+    itself: tests/test_musyn_draft.py); ``--max-iter`` given beside it replaces the draft's."""
+    from fcsitl.cli.main import main
+    from fcsitl.design import musyn
+
+    class Stop(Exception):
+        pass
+
+    seen = []
+
+    def stop(P, **opts):
+        seen.append(opts)
+        raise Stop
+
+    monkeypatch.setattr(musyn, "dk_iteration", stop)
+    for extra in ([], ["--max-iter", "5"]):
+        with pytest.raises(Stop):
+            main(
+                ["design", "--method", "mu", "--axis", "roll", "--draft", "-q", "-o", str(tmp_path / "m.json"), *extra]
+            )
+    draft = {k: v for k, v in seen[0].items() if k != "progress"}
+    assert draft == {"polish": True, **musyn.DRAFT}
+    assert seen[1]["max_iter"] == 5 and seen[1]["polish_n_freq"] == musyn.DRAFT["polish_n_freq"]

@@ -19,7 +19,7 @@ Prints, for the thesis's H∞ controller (SB10FD central controller at γ = 1) o
 Targets: analysis of one controller < 2 s; D-K of one axis < 60 s; issue 13: D-K + polish
 ≤ 100 × one ``control.hinfsyn``.
 
-usage: python tools/bench_mu.py [--axis pitch] [--n-freq 400] [--repeat 3] [--dk [--polish]]
+usage: python tools/bench_mu.py [--axis pitch] [--n-freq 400] [--repeat 3] [--dk [--polish [--draft]]]
 """
 
 from __future__ import annotations
@@ -94,6 +94,11 @@ def main(argv=None):
         action="store_true",
         help="with --dk: time dk_iteration(polish=True), what `fcsitl design --method mu` runs",
     )
+    ap.add_argument(
+        "--draft",
+        action="store_true",
+        help="with --dk --polish: the draft options (musyn.DRAFT), what `fcsitl design --method mu --draft` runs",
+    )
     a = ap.parse_args(argv)
     axis = load_airframe().axis(a.axis)
     K = hinf_controller(axis)
@@ -116,14 +121,14 @@ def main(argv=None):
         f"{'met' if ta < 2 else 'NOT met'})"
     )
     if a.dk:
-        from fcsitl.design.musyn import dk_iteration
+        from fcsitl.design.musyn import DRAFT, dk_iteration
 
         P = generalized_plant(axis)
         Pp = performance_plant(P)
         hp_w, hp_c = hinfsyn_times(Pp)
         hf_w, hf_c = hinfsyn_times(P)
         t, c = time.perf_counter(), time.process_time()
-        Kmu, info = dk_iteration(P, polish=a.polish)
+        Kmu, info = dk_iteration(P, polish=a.polish, **(DRAFT if a.draft else {}))
         tdk, cdk = time.perf_counter() - t, time.process_time() - c
         w2, c2 = hinfsyn_times(Pp)
         hp_w, hp_c = hp_w + w2, hp_c + c2
@@ -133,7 +138,7 @@ def main(argv=None):
         bf, bfc = statistics.median(hf_w), statistics.median(hf_c)
         it = info["iterations"][info["best_iteration"] - 1]
         print(
-            f"  dk_iteration ({info['mode']}{', polish' if a.polish else ''}): {tdk:7.2f} s (cpu {cdk:.2f} s), "
+            f"  dk_iteration ({info['mode']}{', polish' if a.polish else ''}{', draft' if a.draft else ''}): {tdk:7.2f} s (cpu {cdk:.2f} s), "
             f"{len(info['iterations'])} iterations ({info['stopped']}), best #{info['best_iteration']}: "
             f"D-K peak µ {it['peak_mu']:.4f} (mixed {it['peak_mu_mixed']:.4f})   "
             f"(target < 60 s: {'met' if tdk < 60 else 'NOT met'}); "

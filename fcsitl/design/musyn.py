@@ -496,6 +496,9 @@ class DKOptions:
     polish_rounds : int
         Trust-region rounds of the polish's optimization (a count, not a time, so that the
         result does not depend on the machine's load).
+    polish_n_freq : int
+        Frequencies of the polish's sampled RP level (``n_freq`` of :func:`mu_k_polish`); the
+        judgement of the polished controller is the refined mixed-µ peak whatever this is.
     time_limit : float, optional
         Wall-clock budget [s] for the whole call: no new D-K iteration is started when the
         previous one's duration (plus 15 s reserved for ``polish``) would exceed it. Default
@@ -516,7 +519,16 @@ class DKOptions:
     polish: bool = False
     polish_order: int = 6
     polish_rounds: int = 25
+    polish_n_freq: int = 400
     time_limit: float | None = None
+
+
+#: ``fcsitl design --method mu --draft``: a µ design in a few seconds while weights or the
+#: airframe are being tuned: three D-K iterations without the order candidates, then a shorter
+#: polish (8 rounds, 150 frequencies). Measured (docs/benchmarks.md, "µ synthesis, draft"):
+#: pitch order 6, RP µ 0.9863; roll order 6, RP µ 0.9715 (the default: 0.97524 / 0.96803; the
+#: thesis: 0.975 / 0.966); about 2.5 s of CPU per axis instead of 10.
+DRAFT = {"max_iter": 3, "candidates": False, "polish_rounds": 8, "polish_n_freq": 150}
 
 
 @dataclass(frozen=True)
@@ -887,7 +899,7 @@ def dk_iteration(
     out: dict[str, Any] = {"iterations": iters, "best_iteration": bi, "mode": mode, "omega": omega, "stopped": stopped}
     if polish:
         K, out["polish"] = polish_and_judge(
-            P, K, nmeas, ncon, blocks, omega, opts.polish_order, opts.polish_rounds, progress
+            P, K, nmeas, ncon, blocks, omega, opts.polish_order, opts.polish_rounds, progress, opts.polish_n_freq
         )
         out["dk_controller"] = out["polish"].pop("dk_controller")
     out["seconds"] = time.perf_counter() - t_start
@@ -973,7 +985,7 @@ def mixed_peak(P, K, nmeas, ncon, blocks, omega) -> tuple[float, float]:
     return peak, w_pk
 
 
-def polish_and_judge(P, K, nmeas, ncon, blocks, omega, order, max_rounds, progress):
+def polish_and_judge(P, K, nmeas, ncon, blocks, omega, order, max_rounds, progress, n_freq=400):
     """:func:`mu_k_polish` of ``K``; the polished controller is kept only if its refined
     mixed-µ peak (:func:`mixed_peak`) is lower than ``K``'s.
 
@@ -985,7 +997,9 @@ def polish_and_judge(P, K, nmeas, ncon, blocks, omega, order, max_rounds, progre
     """
     before, w_before = mixed_peak(P, K, nmeas, ncon, blocks, omega)
     try:
-        Kp, pinfo = mu_k_polish(P, K, nmeas, ncon, blocks, order=order, omega=omega, max_rounds=max_rounds)
+        Kp, pinfo = mu_k_polish(
+            P, K, nmeas, ncon, blocks, order=order, omega=omega, max_rounds=max_rounds, n_freq=n_freq
+        )
         after, w_after = mixed_peak(P, Kp, nmeas, ncon, blocks, omega)
     except (FcsitlError, DesignError, np.linalg.LinAlgError, ValueError) as e:
         Kp, pinfo, after, w_after = None, {"error": str(e)}, np.inf, np.nan

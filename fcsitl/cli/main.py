@@ -21,7 +21,6 @@ import importlib
 import sys
 from collections.abc import Iterable
 
-from .. import __version__
 from ..errors import FcsitlError
 from ._common import EXIT_CODES, EXIT_USAGE, add_exit_codes
 
@@ -59,6 +58,22 @@ def _command_modules():
             raise
 
 
+class _VersionAction(argparse.Action):
+    """``--version``: what argparse's ``action="version"`` prints, with the version read when it is
+    asked for (reading the installed package's metadata cost every command's start-up ~15 ms)."""
+
+    def __init__(self, option_strings, dest=argparse.SUPPRESS, default=argparse.SUPPRESS, help=None):
+        super().__init__(
+            option_strings, dest=dest, default=default, nargs=0, help=help or "show program's version number and exit"
+        )
+
+    def __call__(self, parser, namespace, values, option_string=None):
+        from .. import __version__
+
+        print(f"fcsitl {__version__}")
+        parser.exit()
+
+
 def build_parser(full: Iterable[str] | None = None) -> argparse.ArgumentParser:
     """The ``fcsitl`` parser.
 
@@ -75,7 +90,7 @@ def build_parser(full: Iterable[str] | None = None) -> argparse.ArgumentParser:
         epilog=f"{EPILOG}\n{EXIT_CODES}",
         formatter_class=argparse.RawDescriptionHelpFormatter,
     )
-    p.add_argument("--version", action="version", version=f"fcsitl {__version__}")
+    p.add_argument("--version", action=_VersionAction)
     sub = p.add_subparsers(dest="command", metavar="COMMAND")
     for name, mod in _command_modules():
         if wanted is None or name in wanted or not hasattr(mod, "SUMMARY"):

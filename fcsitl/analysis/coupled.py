@@ -1361,6 +1361,8 @@ def _save(fig, path) -> str:
     import matplotlib.pyplot as plt
 
     fig.tight_layout()
+    # else savefig draws it once more for the placeholder engine tight_layout leaves
+    fig.set_layout_engine(None)
     fig.savefig(path, dpi=110)
     plt.close(fig)
     return str(path)

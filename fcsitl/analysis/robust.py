@@ -235,6 +235,8 @@ def plot_mu(res: dict, path, title: str | None = None) -> Path:
     if title:
         fig.suptitle(title)
     fig.tight_layout()
+    # else savefig draws it once more for the placeholder engine tight_layout leaves
+    fig.set_layout_engine(None)
     path = Path(path)
     path.parent.mkdir(parents=True, exist_ok=True)
     fig.savefig(path, dpi=110)

@@ -89,6 +89,8 @@ def campaign_figures(camp, tables: dict, summary: dict) -> list[str]:
         axs[-1, 0].set_xlabel(f"{r.name} [{r.unit}]")
         fig.suptitle(title, fontsize=9)
         fig.tight_layout()
+        # else savefig draws it once more for the placeholder engine tight_layout leaves
+        fig.set_layout_engine(None)
         p = out / f"hist_{r.name}.png"
         fig.savefig(p, dpi=90)
         plt.close(fig)
@@ -123,6 +125,8 @@ def campaign_figures(camp, tables: dict, summary: dict) -> list[str]:
                 a.axis("off")
             fig.suptitle(f"{name}: pass/fail over the two most influential parameters - {title}", fontsize=9)
             fig.tight_layout()
+            # else savefig draws it once more for the placeholder engine tight_layout leaves
+            fig.set_layout_engine(None)
             p = out / f"scatter_{name}.png"
             fig.savefig(p, dpi=90)
             plt.close(fig)
@@ -144,6 +148,8 @@ def campaign_figures(camp, tables: dict, summary: dict) -> list[str]:
                     a.tick_params(labelsize=6)
             fig.suptitle(f"{name}: requirement values against each parameter (red: bound)", fontsize=9)
             fig.tight_layout()
+            # else savefig draws it once more for the placeholder engine tight_layout leaves
+            fig.set_layout_engine(None)
             p = out / f"sensitivity_{name}.png"
             fig.savefig(p, dpi=80)
             plt.close(fig)
@@ -190,6 +196,8 @@ def campaign_figures(camp, tables: dict, summary: dict) -> list[str]:
                 a.set_xlabel("t [s]")
             fig.suptitle(f"{name}: worst flights as replayed in the SITL - {title}", fontsize=9)
             fig.tight_layout()
+            # else savefig draws it once more for the placeholder engine tight_layout leaves
+            fig.set_layout_engine(None)
             p = out / f"worst_{name}.png"
             fig.savefig(p, dpi=80)
             plt.close(fig)

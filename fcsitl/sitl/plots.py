@@ -205,6 +205,8 @@ def plot_flight(
         b.legend(fontsize=6, loc="best")
     fig.suptitle((title or "SITL flight") + "\ncommands and responses (verdict bounds dashed red)", fontsize=9)
     fig.tight_layout()
+    # else savefig draws it once more for the placeholder engine tight_layout leaves
+    fig.set_layout_engine(None)
     p = out / protocol.RESPONSE_PNG
     protocol.write_atomic(p, lambda fh: fig.savefig(fh, dpi=110, format="png"), binary=True)
     plt.close(fig)
@@ -245,6 +247,8 @@ def plot_flight(
         b.legend(fontsize=6, loc="best")
     fig.suptitle((title or "SITL flight") + "\nactuator use: deflection limits and servo slew limit", fontsize=9)
     fig.tight_layout()
+    # else savefig draws it once more for the placeholder engine tight_layout leaves
+    fig.set_layout_engine(None)
     p = out / protocol.ACTUATORS_PNG
     protocol.write_atomic(p, lambda fh: fig.savefig(fh, dpi=110, format="png"), binary=True)
     plt.close(fig)

@@ -89,7 +89,7 @@ def bytecode_cache(tmp_path_factory):
     folder of this run shared by the workers; bytecode written there even when the environment
     says ``PYTHONDONTWRITEBYTECODE``, and nowhere else: not into the checkout).
 
-    The suite starts some 400 interpreters (each SITL flight three: orchestrator, firmware,
+    The suite starts several hundred interpreters (each SITL flight three: orchestrator, firmware,
     plant; the CLI tests one each). Without a cache each of them compiled the project's modules
     from source again (about 0.05 s of CPU per process, 0.15 s per flight); with it only the
     first process that imports a module compiles it. Compiled code is the same code: Python

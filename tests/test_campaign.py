@@ -209,12 +209,16 @@ def test_missing_controller_file_and_bad_options(tmp_path, capsys, hinf):
     _bad(tmp_path, capsys, [str(p), "--controllers", f"{tmp_path / 'no.json'},{hinf['roll']}"], "--controllers")
     _bad(tmp_path, capsys, [str(p), "--workers", "0"], "--workers")
     _bad(tmp_path, capsys, [str(p), "--flights", "-1"], "--flights")
+    _bad(tmp_path, capsys, [str(p), "--scheduler", "tcp://127.0.0.1:9", "--connect-timeout", "0"], "--connect-timeout")
     _bad(tmp_path, capsys, ["--resume", str(tmp_path / "nothing")], "no campaign there")
 
 
 @pytest.mark.slow
 def test_unreachable_scheduler_names_the_address(tmp_path, capsys, hinf):
-    _bad(tmp_path, capsys, [str(campaign_file(tmp_path, hinf)), "--scheduler", "tcp://127.0.0.1:9"], "127.0.0.1:9")
+    """Refused within --connect-timeout (here 0.5 s: Dask retries a refused connection until then;
+    the default 5 s waits for a scheduler that is still starting), nothing written."""
+    argv = [str(campaign_file(tmp_path, hinf)), "--scheduler", "tcp://127.0.0.1:9", "--connect-timeout", "0.5"]
+    _bad(tmp_path, capsys, argv, "127.0.0.1:9")
 
 
 # --------------------------------------------------------------------------- a campaign

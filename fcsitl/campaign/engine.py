@@ -347,7 +347,13 @@ class InProcess:
 class DaskExecutor:
     """Chunks as Dask tasks on a ``LocalCluster`` (``workers``) or an existing scheduler."""
 
-    def __init__(self, workers: int | None = None, scheduler: str | None = None, say=print):
+    def __init__(
+        self,
+        workers: int | None = None,
+        scheduler: str | None = None,
+        say=print,
+        connect_timeout_s: float = 5.0,
+    ):
         try:
             from dask.distributed import Client, LocalCluster
         except ImportError:
@@ -360,7 +366,7 @@ class DaskExecutor:
         self.say = say
         if scheduler:
             try:
-                self.client = Client(scheduler, timeout="5s")
+                self.client = Client(scheduler, timeout=f"{connect_timeout_s}s")
             except (OSError, TimeoutError) as e:
                 raise CampaignError(f"--scheduler {scheduler}: cannot reach the Dask scheduler ({e})") from None
             self.name = f"dask scheduler {scheduler}"
@@ -431,6 +437,8 @@ class Campaign:
     spec : the campaign (None with ``resume``: read from ``out/campaign.json``).
     out : the campaign folder.
     workers, scheduler : Dask scale-out (neither: in-process).
+    connect_timeout_s : how long to keep trying to reach ``scheduler`` [s] (Dask retries a
+        refused connection until then: a scheduler that is still starting is waited for).
     progress : status lines on stderr.
     """
 
@@ -441,6 +449,7 @@ class Campaign:
         *,
         workers=None,
         scheduler=None,
+        connect_timeout_s=5.0,
         progress=True,
         resume=False,
         log=None,
@@ -450,6 +459,7 @@ class Campaign:
         self.progress = progress
         self.resume = resume
         self.workers, self.scheduler = workers, scheduler
+        self.connect_timeout_s = float(connect_timeout_s)
         if resume:
             doc = self._read_state()
             saved = CampaignSpec.from_dict(doc["spec"])
@@ -569,7 +579,7 @@ class Campaign:
     # -- sample ---------------------------------------------------------------------------
     def executor(self):
         if self.workers or self.scheduler:
-            return DaskExecutor(self.workers, self.scheduler, self.say)
+            return DaskExecutor(self.workers, self.scheduler, self.say, self.connect_timeout_s)
         return InProcess()
 
     def sample(self, ex) -> None:

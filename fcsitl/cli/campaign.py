@@ -47,6 +47,13 @@ def register(subparsers) -> None:
     p.add_argument("--workers", type=int, default=None, metavar="N", help="start a local Dask cluster of N workers")
     p.add_argument("--scheduler", default=None, metavar="ADDR", help="use the Dask scheduler at ADDR (tcp://host:port)")
     p.add_argument(
+        "--connect-timeout",
+        type=float,
+        default=5.0,
+        metavar="S",
+        help="with --scheduler: keep trying to reach it for S seconds before giving up (default 5)",
+    )
+    p.add_argument(
         "--controllers",
         default=None,
         metavar="F,F|M,M",
@@ -126,6 +133,8 @@ def _run(args, fail) -> int:
         fail(f"--workers must be >= 1, got {args.workers}")
     if args.workers and args.scheduler:
         fail("--workers and --scheduler exclude each other: start a local cluster or use an existing one")
+    if not args.connect_timeout > 0:
+        fail(f"--connect-timeout must be > 0 seconds, got {args.connect_timeout:g}")
     if args.resume:
         if args.file or args.controllers or args.flights is not None or args.chunk is not None or args.seed is not None:
             fail("--resume finishes the campaign as it was started: give no file and no overrides")
@@ -136,6 +145,7 @@ def _run(args, fail) -> int:
             Path(args.resume),
             workers=args.workers,
             scheduler=args.scheduler,
+            connect_timeout_s=args.connect_timeout,
             progress=not args.quiet,
             resume=True,
         )
@@ -151,7 +161,14 @@ def _run(args, fail) -> int:
         else:
             stamp = datetime.now(UTC).strftime("%Y%m%d-%H%M%S")
             out = Path("runs") / f"campaign-{stamp}-{spec.name}"
-        camp = Campaign(spec, out, workers=args.workers, scheduler=args.scheduler, progress=not args.quiet)
+        camp = Campaign(
+            spec,
+            out,
+            workers=args.workers,
+            scheduler=args.scheduler,
+            connect_timeout_s=args.connect_timeout,
+            progress=not args.quiet,
+        )
     try:
         summary = camp.run()
     except KeyboardInterrupt:

@@ -46,14 +46,24 @@ LONGEST_FIRST = (
 
 
 def pytest_xdist_auto_num_workers(config):
-    """``-n auto`` (pyproject.toml): one worker per available core, except for a run of one named
-    test file (or test ids of one file), which stays in this process: with ``--dist loadscope`` a
-    module runs on one worker anyway, and starting the workers would only cost time."""
+    """``-n auto`` (pyproject.toml): for the whole suite one worker more than the available cores,
+    for a run selected by marker (``-m "not slow"``, the quick subset) one per core; a run of one
+    named test file (or test ids of one file) stays in this process: with ``--dist loadscope`` a
+    module runs on one worker anyway, and starting the workers would only cost time.
+
+    Why one more: the slow tests wait for a while (link-loss and heartbeat time-outs of the
+    firmware, Dask's start-up, child processes exchanging datagrams) and leave their core idle
+    meanwhile; a third worker on 2 cores fills it (2026-12-15, the same checkout back to back at
+    load ~1: the full suite 125.6 s with 3 workers, 135.0 s with 2, 126.6 s with 4). The quick
+    subset does not wait: there a third worker only adds its start-up (19.3 / 18.8 s with 3,
+    18.2 / 18.3 s with 2)."""
     files = {a.split("::")[0] for a in config.args}
     if config.args_source == pytest.Config.ArgsSource.ARGS and len(files) == 1 and next(iter(files)).endswith(".py"):
         return 0
     cores = len(os.sched_getaffinity(0)) if hasattr(os, "sched_getaffinity") else (os.cpu_count() or 1)
-    return cores if cores > 1 else 0
+    if cores < 2:
+        return 0
+    return cores if config.option.markexpr else cores + 1
 
 
 def pytest_collection_modifyitems(config, items):

@@ -7,6 +7,8 @@ workers); test modules never import each other.
 """
 
 import os
+import sys
+from pathlib import Path
 
 import pytest
 from shared_results import run_root, shared_result
@@ -93,6 +95,36 @@ def design_cache(tmp_path_factory):
         os.environ["FCSITL_CACHE_DIR"] = old
 
 
+def seed_bytecode_cache(prefix: Path) -> int:
+    """Hard-link into ``prefix`` the bytecode files this process imported its modules from.
+
+    With ``PYTHONPYCACHEPREFIX`` Python reads bytecode only from the prefix (a module's file
+    ``prefix/<source's folder>/<name>.cpython-XY.pyc``), so the first processes of a run compiled
+    NumPy, SciPy, python-control, matplotlib and the MAVLink dialect from source again (2.4 s of
+    CPU for their imports), although their own ``__pycache__`` files are there; several processes
+    starting at once each did. The modules this worker has imported (the test modules' imports)
+    are linked in from those files (the same bytes; Python checks them against the source as
+    usual); the project's own modules have no bytecode file and are compiled into the prefix on
+    first use. Returns the number of files linked (0 where the prefix is on another file system).
+    """
+    n = 0
+    for m in list(sys.modules.values()):
+        src, cached = getattr(m, "__file__", None), getattr(m, "__cached__", None)
+        if not src or not cached or "__pycache__" not in cached or not os.path.exists(cached):
+            continue
+        folder = os.path.dirname(os.path.abspath(src))
+        dst = prefix / folder.lstrip(os.sep) / os.path.basename(cached)
+        try:
+            dst.parent.mkdir(parents=True, exist_ok=True)
+            os.link(cached, dst)
+            n += 1
+        except FileExistsError:  # another worker linked it
+            pass
+        except OSError:  # another file system: they are compiled on first use instead
+            return n
+    return n
+
+
 @pytest.fixture(scope="session", autouse=True)
 def bytecode_cache(tmp_path_factory):
     """One bytecode cache for the Python processes the tests start (``PYTHONPYCACHEPREFIX``, a
@@ -109,7 +141,9 @@ def bytecode_cache(tmp_path_factory):
     bytecode file cut short at the limit is renamed into place like a complete one."""
     names = ("PYTHONPYCACHEPREFIX", "PYTHONDONTWRITEBYTECODE")
     old = {k: os.environ.get(k) for k in names}
-    os.environ["PYTHONPYCACHEPREFIX"] = str(run_root(tmp_path_factory) / "pycache")
+    prefix = run_root(tmp_path_factory) / "pycache"
+    seed_bytecode_cache(prefix)
+    os.environ["PYTHONPYCACHEPREFIX"] = str(prefix)
     os.environ.pop("PYTHONDONTWRITEBYTECODE", None)
     yield
     for k, v in old.items():

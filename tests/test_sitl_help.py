@@ -32,3 +32,13 @@ def test_plant_help_lists_every_exit_code():
     text = _help("plant")
     for code in (protocol.EXIT_OK, protocol.EXIT_USAGE, *protocol.EXIT_REASONS):
         assert f"\n  {code:<4d} " in text or f"\n  {code}    " in text, code
+
+
+@pytest.mark.parametrize("command", ["sitl", "design", "analyze", "campaign", "reproduce"])
+def test_progress_commands_take_q_for_quiet(command):
+    """``-q`` is ``--quiet`` on every command that prints progress (sitl lacked the short form)."""
+    from fcsitl.cli.main import build_parser
+
+    extra = {"design": ["--method", "hinf", "--axis", "pitch"], "analyze": ["f.json"]}.get(command, [])
+    args = build_parser(full=[command]).parse_args([command, *extra, "-q"])
+    assert args.quiet is True

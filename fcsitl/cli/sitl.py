@@ -150,7 +150,7 @@ def register(subparsers) -> None:
         metavar="S",
         help="firmware: servo Status silence [s] that raises the failsafe (default 0.1)",
     )
-    p.add_argument("--quiet", action="store_true", help="no progress lines on stderr")
+    p.add_argument("-q", "--quiet", action="store_true", help="no progress lines on stderr")
     p.add_argument("--json", action="store_true", help="print summary.json on stdout (the verdict included)")
     p.set_defaults(func=run)
 

@@ -18,32 +18,40 @@ from fcsitl.airframe import load_airframe
 #: modules whose tests take longest, started first so that the workers finish together (order only;
 #: pyproject.toml passes --no-loadscope-reorder, else pytest-xdist would start the modules with the
 #: most tests first and leave a long module of few tests, such as a D-K iteration, for the end).
-#: Measured test time per module, largest first (2026-12-15, --durations=0 on 2 workers).
+#: Measured test time per module, largest first (2026-12-15 16:26, --durations=0 on 3 workers).
 LONGEST_FIRST = (
     "test_musyn_pitch.py",  # computes the shared pitch D-K (test_export_c reads it later)
-    "test_musyn.py",  # the roll D-K, on the other worker meanwhile
+    "test_musyn.py",  # the roll D-K, on another worker meanwhile
+    "test_firmware_link.py",  # mostly waits (time-outs, telemetry windows): early, beside the CPU work
     "test_interrupt_sitl.py",  # 20 interrupted SITL runs
     "test_cli_design.py",
-    "test_verdict_sitl.py",
     "test_coupled.py",
-    "test_sitl_e2e.py",
+    "test_asflown.py",
     "test_campaign.py",
+    "test_verdict_sitl.py",
+    "test_sitl_e2e.py",
+    "test_rotor_batch.py",
     "test_campaign_cluster.py",
-    "test_firmware_link.py",
-    "test_reduce.py",
-    "test_export_c.py",  # after test_musyn_pitch: the pitch D-K is computed by then
+    "test_sitl_files.py",
     "test_security.py",
     "test_reproduce.py",
-    "test_rotor_batch.py",
-    "test_batch_sitl.py",
-    "test_asflown.py",
-    "test_sitl_files.py",
-    "test_campaign_mu.py",
-    "test_signing.py",
-    "test_mu_analysis.py",
+    "test_reduce.py",
     "test_rotor_sitl.py",
-    "test_signing_sitl.py",
+    "test_campaign_mu.py",
+    "test_batch_flight.py",
+    "test_export_c.py",  # after test_musyn_pitch: the pitch D-K is computed by then
+    "test_batch_sitl.py",
+    "test_musyn_draft.py",
     "test_can_sitl.py",
+    "test_signing_sitl.py",
+    "test_plant_link.py",
+    "test_mu_analysis.py",
+    "test_flood.py",
+    "test_signing.py",
+    "test_di.py",
+    "test_mu_bounds.py",
+    "test_rotor_plant.py",
+    "test_startup_imports.py",
 )
 
 

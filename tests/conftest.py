@@ -3,7 +3,9 @@
 Helper *functions* shared by several modules live in helper modules beside the tests
 (``sitl_helpers.py``: the SITL runner and process checks; ``export_samples.py``: hand-made
 coefficient documents; ``shared_results.py``: results computed once per run across xdist
-workers); test modules never import each other.
+workers). A few test modules import the helpers of the module they extend (test_campaign's
+campaign files and fixture for test_campaign_cluster, _integer and _mu; test_interrupt_sitl's run
+checks for test_interrupt_early; test_startup_imports' module lists for test_rotor_plant).
 """
 
 import os

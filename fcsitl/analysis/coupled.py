@@ -50,6 +50,7 @@ from firmware_model.axes import ARRAY_ORDER, AXES
 
 from ..airframe import Airframe
 from ..errors import FcsitlError
+from ..figures import lay_out
 from ..models.rotor import RotorParams, lft_arrays, perturbed_rotor, rotor_matrices, rotor_params
 from ..plant.model import zoh_discretize  # the plant simulator's ZOH (numpy expm): one discretization
 from .mu import Block, mu_lower, mu_real_rank_one, mu_upper, refine_peak
@@ -1360,9 +1361,7 @@ def _save(fig, path) -> str:
     """Lay out, write (PNG, 110 dpi) and close one figure; its path."""
     import matplotlib.pyplot as plt
 
-    fig.tight_layout()
-    # else savefig draws it once more for the placeholder engine tight_layout leaves
-    fig.set_layout_engine(None)
+    lay_out(fig)
     fig.savefig(path, dpi=110)
     plt.close(fig)
     return str(path)

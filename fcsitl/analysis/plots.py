@@ -10,13 +10,13 @@ matplotlib.use("Agg")
 import matplotlib.pyplot as plt  # noqa: E402
 import numpy as np  # noqa: E402
 
+from ..figures import lay_out  # noqa: E402
+
 
 def _save(fig, path) -> Path:
     path = Path(path)
     path.parent.mkdir(parents=True, exist_ok=True)
-    fig.tight_layout()
-    # else savefig draws it once more for the placeholder engine tight_layout leaves
-    fig.set_layout_engine(None)
+    lay_out(fig)
     fig.savefig(path, dpi=110)
     plt.close(fig)
     return path

@@ -22,6 +22,7 @@ import numpy as np
 
 from ..airframe import resolve_axis
 from ..errors import FcsitlError
+from ..figures import lay_out
 from .mu import (
     RP_BLOCKS,
     FrequencyResponder,
@@ -234,9 +235,7 @@ def plot_mu(res: dict, path, title: str | None = None) -> Path:
     a.legend(fontsize=8)
     if title:
         fig.suptitle(title)
-    fig.tight_layout()
-    # else savefig draws it once more for the placeholder engine tight_layout leaves
-    fig.set_layout_engine(None)
+    lay_out(fig)
     path = Path(path)
     path.parent.mkdir(parents=True, exist_ok=True)
     fig.savefig(path, dpi=110)

@@ -21,6 +21,8 @@ import numpy as np
 
 from firmware_model.axes import AXES
 
+from ..figures import lay_out
+
 DEG = 180.0 / math.pi
 _DISPLAY = {"rad/s": ("deg/s", DEG), "rad": ("deg", DEG)}
 
@@ -88,9 +90,7 @@ def campaign_figures(camp, tables: dict, summary: dict) -> list[str]:
             a.grid(alpha=0.3)
         axs[-1, 0].set_xlabel(f"{r.name} [{r.unit}]")
         fig.suptitle(title, fontsize=9)
-        fig.tight_layout()
-        # else savefig draws it once more for the placeholder engine tight_layout leaves
-        fig.set_layout_engine(None)
+        lay_out(fig)
         p = out / f"hist_{r.name}.png"
         fig.savefig(p, dpi=90)
         plt.close(fig)
@@ -124,9 +124,7 @@ def campaign_figures(camp, tables: dict, summary: dict) -> list[str]:
             for a in axs.ravel()[len(reqs) :]:
                 a.axis("off")
             fig.suptitle(f"{name}: pass/fail over the two most influential parameters - {title}", fontsize=9)
-            fig.tight_layout()
-            # else savefig draws it once more for the placeholder engine tight_layout leaves
-            fig.set_layout_engine(None)
+            lay_out(fig)
             p = out / f"scatter_{name}.png"
             fig.savefig(p, dpi=90)
             plt.close(fig)
@@ -147,9 +145,7 @@ def campaign_figures(camp, tables: dict, summary: dict) -> list[str]:
                         a.set_ylabel(r.name, fontsize=7)
                     a.tick_params(labelsize=6)
             fig.suptitle(f"{name}: requirement values against each parameter (red: bound)", fontsize=9)
-            fig.tight_layout()
-            # else savefig draws it once more for the placeholder engine tight_layout leaves
-            fig.set_layout_engine(None)
+            lay_out(fig)
             p = out / f"sensitivity_{name}.png"
             fig.savefig(p, dpi=80)
             plt.close(fig)
@@ -195,9 +191,7 @@ def campaign_figures(camp, tables: dict, summary: dict) -> list[str]:
             for a in axs[-1]:
                 a.set_xlabel("t [s]")
             fig.suptitle(f"{name}: worst flights as replayed in the SITL - {title}", fontsize=9)
-            fig.tight_layout()
-            # else savefig draws it once more for the placeholder engine tight_layout leaves
-            fig.set_layout_engine(None)
+            lay_out(fig)
             p = out / f"worst_{name}.png"
             fig.savefig(p, dpi=80)
             plt.close(fig)

@@ -18,6 +18,7 @@ from pathlib import Path
 
 from firmware_model.axes import AXES
 
+from ..figures import lay_out
 from ..plant import protocol
 
 DEG = 180.0 / math.pi
@@ -204,9 +205,7 @@ def plot_flight(
         b.grid(alpha=0.3)
         b.legend(fontsize=6, loc="best")
     fig.suptitle((title or "SITL flight") + "\ncommands and responses (verdict bounds dashed red)", fontsize=9)
-    fig.tight_layout()
-    # else savefig draws it once more for the placeholder engine tight_layout leaves
-    fig.set_layout_engine(None)
+    lay_out(fig)
     p = out / protocol.RESPONSE_PNG
     protocol.write_atomic(p, lambda fh: fig.savefig(fh, dpi=110, format="png"), binary=True)
     plt.close(fig)
@@ -246,9 +245,7 @@ def plot_flight(
         b.grid(alpha=0.3)
         b.legend(fontsize=6, loc="best")
     fig.suptitle((title or "SITL flight") + "\nactuator use: deflection limits and servo slew limit", fontsize=9)
-    fig.tight_layout()
-    # else savefig draws it once more for the placeholder engine tight_layout leaves
-    fig.set_layout_engine(None)
+    lay_out(fig)
     p = out / protocol.ACTUATORS_PNG
     protocol.write_atomic(p, lambda fh: fig.savefig(fh, dpi=110, format="png"), binary=True)
     plt.close(fig)

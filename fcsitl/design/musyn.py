@@ -899,7 +899,17 @@ def dk_iteration(
     out: dict[str, Any] = {"iterations": iters, "best_iteration": bi, "mode": mode, "omega": omega, "stopped": stopped}
     if polish:
         K, out["polish"] = polish_and_judge(
-            P, K, nmeas, ncon, blocks, omega, opts.polish_order, opts.polish_rounds, progress, opts.polish_n_freq
+            P,
+            K,
+            nmeas,
+            ncon,
+            blocks,
+            omega,
+            opts.polish_order,
+            opts.polish_rounds,
+            progress,
+            opts.polish_n_freq,
+            before_lower=iters[bi - 1]["peak_mu_mixed"],
         )
         out["dk_controller"] = out["polish"].pop("dk_controller")
     out["seconds"] = time.perf_counter() - t_start
@@ -985,17 +995,23 @@ def mixed_peak(P, K, nmeas, ncon, blocks, omega) -> tuple[float, float]:
     return peak, w_pk
 
 
-def polish_and_judge(P, K, nmeas, ncon, blocks, omega, order, max_rounds, progress, n_freq=400):
+def polish_and_judge(P, K, nmeas, ncon, blocks, omega, order, max_rounds, progress, n_freq=400, *, before_lower=None):
     """:func:`mu_k_polish` of ``K``; the polished controller is kept only if its refined
     mixed-µ peak (:func:`mixed_peak`) is lower than ``K``'s.
+
+    ``before_lower``, if given, is a lower bound of ``K``'s mixed-µ upper-bound peak (the D-K
+    row's ``peak_mu_mixed``: the largest value on the D-K grid, which no refined peak is below).
+    A polished peak below it is below ``K``'s refined peak as well, so ``K``'s own refined peak
+    (200 AB13MD calls and the refinement) is then not computed; otherwise it is, and the choice
+    is the same as without ``before_lower``.
 
     Returns
     -------
     (K_returned, info) : (control.StateSpace, dict)
-        ``info``: the polish's own report plus ``mixed_peak_before``, ``mixed_peak_after`` (and
-        their frequencies), ``accepted`` and ``dk_controller`` (``K``).
+        ``info``: the polish's own report plus ``mixed_peak_before`` (``None`` when not needed)
+        and ``mixed_peak_before_lower`` (``before_lower``), ``mixed_peak_after`` (and their
+        frequencies), ``accepted`` and ``dk_controller`` (``K``).
     """
-    before, w_before = mixed_peak(P, K, nmeas, ncon, blocks, omega)
     try:
         Kp, pinfo = mu_k_polish(
             P, K, nmeas, ncon, blocks, order=order, omega=omega, max_rounds=max_rounds, n_freq=n_freq
@@ -1003,11 +1019,17 @@ def polish_and_judge(P, K, nmeas, ncon, blocks, omega, order, max_rounds, progre
         after, w_after = mixed_peak(P, Kp, nmeas, ncon, blocks, omega)
     except (FcsitlError, DesignError, np.linalg.LinAlgError, ValueError) as e:
         Kp, pinfo, after, w_after = None, {"error": str(e)}, np.inf, np.nan
-    accepted = bool(after < before)
+    if before_lower is not None and after < before_lower:
+        before, w_before = None, None
+        accepted = True
+    else:
+        before, w_before = mixed_peak(P, K, nmeas, ncon, blocks, omega)
+        accepted = bool(after < before)
     pinfo.update(
         {
-            "mixed_peak_before": float(before),
-            "mixed_peak_frequency_before_rad_s": float(w_before),
+            "mixed_peak_before": None if before is None else float(before),
+            "mixed_peak_frequency_before_rad_s": None if w_before is None else float(w_before),
+            "mixed_peak_before_lower": None if before_lower is None else float(before_lower),
             "mixed_peak_after": float(after),
             "mixed_peak_frequency_after_rad_s": float(w_after),
             "accepted": accepted,
@@ -1015,9 +1037,10 @@ def polish_and_judge(P, K, nmeas, ncon, blocks, omega, order, max_rounds, progre
         }
     )
     if progress is not None:
+        was = f"{before:.4g}" if before is not None else f"≥ {before_lower:.4g} (D-K grid)"
         progress(
             f"µ-K polish: order {pinfo.get('order')}, sampled RP level {pinfo.get('objective_start', float('nan')):.4g}"
-            f" -> {pinfo.get('objective', float('nan')):.4g}; refined mixed-µ peak {before:.4g} -> {after:.4g}"
+            f" -> {pinfo.get('objective', float('nan')):.4g}; refined mixed-µ peak {was} -> {after:.4g}"
             f" ({'accepted' if accepted else 'rejected'})"
         )
     return (Kp if accepted else K), pinfo
@@ -1155,6 +1178,27 @@ def _rp_levels_and_gradient(x, s, p11, p12, p21, p22, num0, den0, inum, iden, dl
     return sig, np.hstack([dsig_dp, gt[:, None]])
 
 
+def _stabilizing_reduction(P, K, order, nmeas, ncon):
+    """The start of :func:`mu_k_polish`: ``K`` reduced to the fewest states from ``order`` up whose
+    loop with ``P`` is stable, by balanced truncation or, if the truncated loop is unstable, by
+    balanced residualization at the same order (the two differ in which states' dynamics they
+    keep, and the D-K controller's order-6 truncation destabilizes the pitch loop on some
+    machines while its residualization does not). Returns ``(K_reduced, method)``; ``(K,
+    'none')`` if no reduction stabilizes."""
+    from .reduce import reduce_controller
+
+    for n in range(min(order, K.nstates), K.nstates):
+        for method in ("truncate", "matchdc"):
+            try:
+                Kr = reduce_controller(K, n, method=method)
+            except FcsitlError:
+                continue
+            cl = P.lft(Kr, nu=ncon, ny=nmeas)
+            if not cl.nstates or np.max(np.linalg.eigvals(cl.A).real) < 0:
+                return Kr, method
+    return K, "none"
+
+
 def mu_k_polish(
     P: ct.StateSpace,
     K: ct.StateSpace,
@@ -1173,7 +1217,8 @@ def mu_k_polish(
     """Local "µ-K" optimization of a low-order controller, started from ``K``.
 
     ``K`` is reduced to ``order`` states (balanced truncation of its stable part,
-    :func:`fcsitl.design.reduce.reduce_controller`), written as ``num(s)/den(s)`` and every
+    :func:`fcsitl.design.reduce.reduce_controller`; balanced residualization if the truncated
+    loop is unstable; one state more only if neither stabilizes), written as ``num(s)/den(s)`` and every
     nonzero coefficient ``c_i`` is varied as ``c_i0·exp(p_i)``. The objective is the robust
     performance level over a sample of the real parameters: for every ``δ`` in
     ``product(levels)`` (the box's vertices, edge midpoints and centre by default) the perturbed
@@ -1190,14 +1235,12 @@ def mu_k_polish(
     Returns
     -------
     (K_polished, info) : (control.StateSpace, dict)
-        ``info``: ``order``, ``objective_start``, ``objective`` (sampled level t), ``rounds``,
+        ``info``: ``order``, ``reduction`` (``'truncate'``, ``'matchdc'`` or ``'none'``), ``objective_start``, ``objective`` (sampled level t), ``rounds``,
         ``seconds``.
     """
     import itertools
 
     from scipy.optimize import minimize
-
-    from .reduce import reduce_controller
 
     blocks = parse_blocks(blocks)
     if nmeas != 1 or ncon != 1:
@@ -1210,17 +1253,7 @@ def mu_k_polish(
     w = np.geomspace(omega[0] / 10, omega[-1] * 10, n_freq)
     s = 1j * w
     K = ct.ss(K)
-    Kr = K
-    for n in range(min(order, K.nstates), K.nstates + 1):
-        try:
-            Kr = reduce_controller(K, n)
-        except FcsitlError:
-            continue
-        cl = P.lft(Kr, nu=ncon, ny=nmeas)
-        if not cl.nstates or np.max(np.linalg.eigvals(cl.A).real) < 0:
-            break
-    else:
-        Kr = K
+    Kr, reduction = _stabilizing_reduction(P, K, order, nmeas, ncon)
     num0, den0 = _tf_coeffs(Kr)
     inum = np.flatnonzero(num0)
     iden = np.flatnonzero(den0[1:]) + 1
@@ -1318,6 +1351,7 @@ def mu_k_polish(
     if not np.isfinite(t):
         return Kr, {
             "order": int(Kr.nstates),
+            "reduction": reduction,
             "objective_start": float("inf"),
             "objective": float("inf"),
             "rounds": 0,
@@ -1385,6 +1419,7 @@ def mu_k_polish(
             pass
     return Kp, {
         "order": int(Kp.nstates),
+        "reduction": reduction,
         "objective_start": float(t_start),
         "objective": float(t),
         "rounds": rounds,

@@ -63,7 +63,13 @@ def _parallel(K1: ct.StateSpace, K2: ct.StateSpace) -> ct.StateSpace:
 
 
 def reduce_controller(
-    K: ct.StateSpace, order: int, *, axis=None, P: ct.StateSpace | None = None, margin: float = 1e-8
+    K: ct.StateSpace,
+    order: int,
+    *,
+    axis=None,
+    P: ct.StateSpace | None = None,
+    margin: float = 1e-8,
+    method: str = "truncate",
 ) -> ct.StateSpace:
     """Reduce a controller to ``order`` states by balanced truncation of its stable part.
 
@@ -80,6 +86,10 @@ def reduce_controller(
         Generalized plant used for the stability check.
     margin : float
         Poles with ``Re λ ≥ -margin·max(1, |λ|)`` are kept exactly.
+    method : {'truncate', 'matchdc'}
+        Balanced truncation (the default), or balanced residualization (``control.balred``'s
+        ``'matchdc'``: the removed states' steady state is kept, so the DC gain is exact and the
+        reduced controller's D term changes).
 
     Returns
     -------
@@ -95,6 +105,8 @@ def reduce_controller(
     if K.isdtime(strict=True):
         raise FcsitlError("reduce_controller works on the continuous controller; reduce before discretizing")
     order = int(order)
+    if method not in ("truncate", "matchdc"):
+        raise FcsitlError(f"method must be 'truncate' or 'matchdc', got {method!r}")
     if order < 0:
         raise FcsitlError(f"order must be >= 0, got {order}")
     if order >= K.nstates:
@@ -112,8 +124,8 @@ def reduce_controller(
         elif ns_target >= Ks.nstates:
             Ksr = Ks
         else:
-            Ksr = ct.balred(Ks, ns_target, method="truncate")
-            Ksr = ct.ss(Ksr.A, Ksr.B, Ksr.C, Ks.D)
+            Ksr = ct.balred(Ks, ns_target, method=method)
+            Ksr = ct.ss(Ksr.A, Ksr.B, Ksr.C, Ks.D if method == "truncate" else Ksr.D)
         Kr = _parallel(Ksr, Ku)
     if axis is not None or P is not None:
         _check_loop(Kr, axis, P, order)

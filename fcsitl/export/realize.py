@@ -23,8 +23,13 @@ from .errors import ExportError
 from .options import SS_FORMS
 
 #: Hankel singular values below this fraction of the largest mean the controller is not
-#: minimal enough to balance (the balancing transform would be singular).
-BALANCE_MIN_HSV_RATIO = 1e-12
+#: minimal enough to balance. The Gramians are solved in float64 and factored by eigenvalues, so
+#: an eigenvalue below ``eps·max`` is noise and a Hankel singular value (the product of two such
+#: factors) is only known to about ``sqrt(eps) ≈ 1.5e-8`` of the largest: below that the
+#: balancing transform (which scales by ``σ⁻½``) is built from rounding errors. The bound was
+#: 1e-12, inside that noise: the same 22-state test system measured 5.9e-11 on one machine
+#: and below 1e-12 on another, and was balanced on one and not on the other.
+BALANCE_MIN_HSV_RATIO = 1e-8
 #: A modal transform more ill-conditioned than this (near-repeated poles) is refused.
 MODAL_MAX_COND = 1e8
 #: Exported realization (float64) against the coefficient file: max relative frequency-response

@@ -43,7 +43,7 @@ LONGEST_FIRST = (
     "test_batch_flight.py",
     "test_export_c.py",  # after test_musyn_pitch: the pitch D-K is computed by then
     "test_batch_sitl.py",
-    "test_musyn_draft.py",
+    "test_musyn_default.py",
     "test_can_sitl.py",
     "test_signing_sitl.py",
     "test_plant_link.py",
@@ -165,9 +165,11 @@ def bytecode_cache(tmp_path_factory):
 
 @pytest.fixture(scope="session")
 def mu_pitch_dk(tmp_path_factory):
-    """``(K, info)`` of the D-K iteration with the µ-K polish on the pitch axis: exactly what
-    ``fcsitl design --method mu --axis pitch`` runs (``dk_iteration(P, polish=True)``); computed once
-    per test run for the D-K tests and the export of µ controllers (about a minute)."""
+    """``(K, info)`` of the D-K iteration with the µ-K polish on the pitch axis, the thorough
+    profile: what ``fcsitl design --method mu --axis pitch --thorough`` runs
+    (``dk_iteration(P, polish=True)``; its 8 D-K iterations are what tests/test_musyn_pitch.py
+    compares with the thesis's Table 7; the command's quick default: tests/test_musyn_default.py);
+    computed once per test run for the D-K tests and the export of µ controllers (6-10 s)."""
 
     def compute():
         from fcsitl.design.musyn import dk_iteration

@@ -56,7 +56,7 @@ def test_analyze_json(tmp_path):
         (("design", "--method", "hinf", "--axis", "pitch", "--airframe", "nope.toml"), "neither a shipped airframe"),
         (("analyze", "missing.json"), "cannot read"),
         (("design", "--method", "lsdp", "--axis", "pitch", "--gamma", "2"), "--gamma applies"),
-        (("design", "--method", "hinf", "--axis", "pitch", "--draft"), "--draft apply to --method mu only"),
+        (("design", "--method", "hinf", "--axis", "pitch", "--thorough"), "--thorough apply to --method mu only"),
     ],
 )
 @pytest.mark.slow
@@ -150,9 +150,10 @@ def test_mu_progress_names_the_polish_in_words(monkeypatch):
     assert said == ["pitch: µ-synthesis by D-K iteration, mode mixed"]
 
 
-def test_mu_draft_passes_the_draft_options_and_an_explicit_max_iter_wins(monkeypatch, tmp_path):
-    """``design --method mu --draft`` runs the D-K iteration with musyn.DRAFT (the synthesis
-    itself: tests/test_musyn_draft.py); ``--max-iter`` given beside it replaces the draft's."""
+def test_mu_profiles_reach_the_d_k_iteration_and_an_explicit_max_iter_wins(monkeypatch, tmp_path):
+    """``design --method mu`` runs the D-K iteration with the quick profile (musyn.QUICK; the
+    synthesis itself: tests/test_musyn_default.py), ``--thorough`` with DKOptions's own defaults,
+    ``--no-polish`` D-K alone with its defaults; ``--max-iter`` replaces the profile's."""
     from fcsitl.cli.main import main
     from fcsitl.design import musyn
 
@@ -162,15 +163,14 @@ def test_mu_draft_passes_the_draft_options_and_an_explicit_max_iter_wins(monkeyp
     seen = []
 
     def stop(P, **opts):
-        seen.append(opts)
+        seen.append({k: v for k, v in opts.items() if k != "progress"})
         raise Stop
 
     monkeypatch.setattr(musyn, "dk_iteration", stop)
-    for extra in ([], ["--max-iter", "5"]):
+    for extra in ([], ["--max-iter", "5"], ["--thorough"], ["--no-polish"]):
         with pytest.raises(Stop):
-            main(
-                ["design", "--method", "mu", "--axis", "roll", "--draft", "-q", "-o", str(tmp_path / "m.json"), *extra]
-            )
-    draft = {k: v for k, v in seen[0].items() if k != "progress"}
-    assert draft == {"polish": True, **musyn.DRAFT}
-    assert seen[1]["max_iter"] == 5 and seen[1]["polish_n_freq"] == musyn.DRAFT["polish_n_freq"]
+            main(["design", "--method", "mu", "--axis", "roll", "-q", "-o", str(tmp_path / "m.json"), *extra])
+    assert seen[0] == {"polish": True, **musyn.QUICK}
+    assert seen[1] == {"polish": True, **musyn.QUICK, "max_iter": 5}
+    assert seen[2] == {"polish": True}
+    assert seen[3] == {"polish": False}

@@ -292,6 +292,34 @@ def test_polish_gradient_is_the_derivative_of_the_sampled_level():
         assert np.max(np.abs(J[:, i] - fd)) <= 1e-5 * np.max(np.abs(fd))
 
 
+def test_rightmost_pole_gradient_is_the_derivative_of_the_stability_constraint():
+    """The polish's stability constraint (rightmost closed-loop pole over the sampled δ) has its
+    gradient from one eigenvector pair; against central differences of the constraint itself
+    (step 1e-6) on random affine matrix families A_j(x) = A0_j + Σ x_i A_ij (a real rightmost
+    pole and a complex pair): they agree to 1e-5 of the gradient's scale. A defective rightmost
+    eigenvalue (a Jordan block: no derivative) gives None, and the caller differences instead."""
+    from fcsitl.design.musyn import rightmost_pole_gradient
+
+    rng = np.random.default_rng(4)
+    for n, k, m in ((5, 3, 4), (8, 27, 7)):
+        A0 = rng.normal(size=(k, n, n)) - 3 * np.eye(n)
+        Ai = rng.normal(size=(m, k, n, n))
+
+        def mats(x, samples, A0=A0, Ai=Ai):
+            idx = slice(None) if samples is None else samples
+            return A0[idx] + np.einsum("i,ijab->jab", x, Ai[:, idx])
+
+        def worst(x, mats=mats):
+            return np.linalg.eigvals(mats(x, None)).real.max()
+
+        x = rng.normal(0, 0.1, m)
+        g = rightmost_pole_gradient(mats, x)
+        fd = np.array([(worst(x + e) - worst(x - e)) / 2e-6 for e in 1e-6 * np.eye(m)])
+        np.testing.assert_allclose(g, fd, atol=1e-5 * np.max(np.abs(fd)))
+    jordan = np.array([[[-1.0, 1.0, 0.0], [0.0, -1.0, 0.0], [0.0, 0.0, -5.0]]])
+    assert rightmost_pole_gradient(lambda x, s: jordan + x[0] * np.eye(3), np.zeros(1)) is None
+
+
 def test_analysis_step_rejects_a_worse_candidate_without_changing_a_kept_one():
     # with `beat`, the µ step stops at the first frequency whose bound reaches beat's peak (that
     # candidate could not be kept); a candidate it keeps is the full sweep, number for number

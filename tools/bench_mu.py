@@ -8,8 +8,9 @@ Prints, for the thesis's H∞ controller (SB10FD central controller at γ = 1) o
 * ``robust_analysis``: NP + RS (exact, refined) + RP (AB13MD upper, power-iteration lower on the
   grid, peak refinement to 1e-5 and the worst-case-gain polish at the peak);
 * their ratio (both measured in this process, best of ``--repeat``), and
-* optionally (``--dk``) the time of ``dk_iteration`` for the axis, and with ``--polish`` of
-  what ``fcsitl design --method mu`` runs (D-K + µ-K polish), against one ``control.hinfsyn``
+* optionally (``--dk``) the time of ``dk_iteration`` for the axis (alone: what ``--no-polish``
+  runs), and with ``--polish`` of what ``fcsitl design --method mu`` runs (its quick profile,
+  ``musyn.design_options()``: D-K + µ-K polish; ``--thorough`` for the longer one), against one ``control.hinfsyn``
   on the augmented plant in the same process (median of 5 calls before and 5 after the
   synthesis, wall and CPU time). Two baselines are printed: ``hinfsyn`` on the performance
   plant (d → e_p, e_u; the ~230x of issue 13 and ``tools/bench_design.py``) and on the full
@@ -19,7 +20,7 @@ Prints, for the thesis's H∞ controller (SB10FD central controller at γ = 1) o
 Targets: analysis of one controller < 2 s; D-K of one axis < 60 s; issue 13: D-K + polish
 ≤ 100 × one ``control.hinfsyn``.
 
-usage: python tools/bench_mu.py [--axis pitch] [--n-freq 400] [--repeat 3] [--dk [--polish [--draft]]]
+usage: python tools/bench_mu.py [--axis pitch] [--n-freq 400] [--repeat 3] [--dk [--polish [--thorough]]]
 """
 
 from __future__ import annotations
@@ -92,12 +93,12 @@ def main(argv=None):
     ap.add_argument(
         "--polish",
         action="store_true",
-        help="with --dk: time dk_iteration(polish=True), what `fcsitl design --method mu` runs",
+        help="with --dk: D-K + polish with the options of `fcsitl design --method mu` (musyn.design_options())",
     )
     ap.add_argument(
-        "--draft",
+        "--thorough",
         action="store_true",
-        help="with --dk --polish: the draft options (musyn.DRAFT), what `fcsitl design --method mu --draft` runs",
+        help="with --dk --polish: the longer profile, what `fcsitl design --method mu --thorough` runs",
     )
     a = ap.parse_args(argv)
     axis = load_airframe().axis(a.axis)
@@ -121,14 +122,15 @@ def main(argv=None):
         f"{'met' if ta < 2 else 'NOT met'})"
     )
     if a.dk:
-        from fcsitl.design.musyn import DRAFT, dk_iteration
+        from fcsitl.design.musyn import design_options, dk_iteration
 
         P = generalized_plant(axis)
         Pp = performance_plant(P)
         hp_w, hp_c = hinfsyn_times(Pp)
         hf_w, hf_c = hinfsyn_times(P)
         t, c = time.perf_counter(), time.process_time()
-        Kmu, info = dk_iteration(P, polish=a.polish, **(DRAFT if a.draft else {}))
+        opts = design_options({} if a.polish else {"polish": False}, thorough=a.thorough)
+        Kmu, info = dk_iteration(P, **opts)
         tdk, cdk = time.perf_counter() - t, time.process_time() - c
         w2, c2 = hinfsyn_times(Pp)
         hp_w, hp_c = hp_w + w2, hp_c + c2
@@ -138,7 +140,7 @@ def main(argv=None):
         bf, bfc = statistics.median(hf_w), statistics.median(hf_c)
         it = info["iterations"][info["best_iteration"] - 1]
         print(
-            f"  dk_iteration ({info['mode']}{', polish' if a.polish else ''}{', draft' if a.draft else ''}): {tdk:7.2f} s (cpu {cdk:.2f} s), "
+            f"  dk_iteration ({info['mode']}{', polish' if a.polish else ''}{', thorough' if a.thorough and a.polish else ''}): {tdk:7.2f} s (cpu {cdk:.2f} s), "
             f"{len(info['iterations'])} iterations ({info['stopped']}), best #{info['best_iteration']}: "
             f"D-K peak µ {it['peak_mu']:.4f} (mixed {it['peak_mu_mixed']:.4f})   "
             f"(target < 60 s: {'met' if tdk < 60 else 'NOT met'}); "

@@ -21,18 +21,19 @@ methods:
          thesis ran it, or --gamma G for the central controller at exactly G
   lsdp   Glover–McFarlane loop shaping with the airframe's W1/W2; γ = factor · γmin
   di     dynamic inversion with second-order desired dynamics and an attitude outer loop
-  mu     µ-synthesis: D-K iteration (complex µ in the D step, like dkit; --mu-mode mixed for
-         mixed-µ D scalings), then a µ-K polish of a 6-state controller on the real-parameter
-         robust-performance level (--no-polish for D-K alone); about 10-15 s per axis on 2
-         cores (pitch D-K + polish: 11-16 s at load 3-4), longer on a busier machine;
-         --draft: a shorter D-K and polish in about 3-4 s per axis (RP µ 0.986 pitch, 0.972
-         roll, against 0.975 / 0.968 by default), for trying weights before the real design
+  mu     µ-synthesis: three D-K iterations (complex µ in the D step, like dkit; --mu-mode
+         mixed for mixed-µ D scalings), then a µ-K polish of a 6-state controller on the
+         real-parameter robust-performance level: RP µ 0.978-0.986 pitch, 0.971 roll (thesis
+         0.975 / 0.966) in about 2 s of work per axis. --thorough: eight D-K iterations with
+         order candidates and a longer polish, 4x the time (0.975-0.979 / 0.968-0.970).
+         --no-polish: D-K alone (the thorough iterations; stalls at RP µ 1.01 on pitch)
 
 examples:
   fcsitl design --method hinf --axis pitch -o hinf_pitch.json
   fcsitl design --method hinf --axis roll --gamma 1.2 --rate 1000
   fcsitl design --method lsdp --axis pitch --factor 1.05 --json
-  fcsitl design --method mu --axis roll --draft -o mu_roll_draft.json
+  fcsitl design --method mu --axis roll -o mu_roll.json
+  fcsitl design --method mu --axis pitch --thorough --json
 """
 
 
@@ -75,10 +76,10 @@ def register(sub) -> None:
         help="mu: D-K iteration alone, without the final µ-K polish of a 6-state controller on the real-parameter RP level",
     )
     p.add_argument(
-        "--draft",
+        "--thorough",
         action="store_true",
-        help="mu: a draft in a few seconds: 3 D-K iterations without order candidates, then an "
-        "8-round polish on 150 frequencies (still order 6, judged by the refined mixed-µ peak)",
+        help="mu: the longer search: 8 D-K iterations with order candidates, then a 25-round polish "
+        "on 400 frequencies (about 4x the time; still order 6, judged by the same refined mixed-µ peak)",
     )
     p.add_argument("-o", "--output", metavar="FILE", help="coefficient file to write (default: METHOD_AXIS.json)")
     p.add_argument("--no-analysis", action="store_true", help="skip the analysis of the designed loop")
@@ -108,8 +109,8 @@ def run(args) -> int:
         mu_options["max_iter"] = args.max_iter
     if args.no_polish:
         mu_options["polish"] = False
-    if args.method != "mu" and (mu_options or args.draft):
-        raise FcsitlError("--mu-mode, --max-iter, --no-polish and --draft apply to --method mu only")
+    if args.method != "mu" and (mu_options or args.thorough):
+        raise FcsitlError("--mu-mode, --max-iter, --no-polish and --thorough apply to --method mu only")
     if args.method != "hinf" and args.gamma is not None:
         raise FcsitlError("--gamma applies to --method hinf only")
     from ..airframe import load_airframe
@@ -119,11 +120,6 @@ def run(args) -> int:
     from ..analysis.summary import analyze_controller, json_summary
     from ..design.hinf import GammaTest, format_gamma_table
     from ..design.pipeline import design
-
-    if args.draft:
-        from ..design.musyn import DRAFT
-
-        mu_options = {**DRAFT, **mu_options}  # an explicit --max-iter still wins
 
     # the text output prints the γ iteration as one table at the end: no per-step progress lines then
     design_say = say if args.json or args.gamma is not None else _without_gamma_steps(say)
@@ -139,6 +135,7 @@ def run(args) -> int:
             fast=args.fast,
             order=args.order,
             mu_options=mu_options or None,
+            mu_thorough=args.thorough,
             progress=design_say,
         )
     path = Path(args.output or f"{args.method}_{args.axis}.json")

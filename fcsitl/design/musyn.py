@@ -38,6 +38,7 @@ from typing import Any
 
 import control as ct
 import numpy as np
+import scipy.linalg
 import slycot
 
 from ..analysis.mu import RP_BLOCKS, complexified, frequency_response, mu_upper, parse_blocks
@@ -229,6 +230,50 @@ def _slsqp_jacobian(fun_rows, x, bounds):
     x = np.clip(np.asarray(x, float), lb, ub)
     J = _fd_jacobian(fun_rows, x, None, lb, ub, abs_step=_SLSQP_EPS)
     return J.ravel() if J.shape[0] == 1 else J
+
+
+def rightmost_pole_gradient(matrices, x):
+    """Gradient of ``max over samples of max Re λ(A_j(x))`` at ``x``: the first-order sensitivity
+    ``Re(wᴴ (∂A_j/∂x_i) v / (wᴴ v))`` of the rightmost eigenvalue over the samples, with its right
+    and left eigenvectors ``v``, ``w`` (the polish's stability constraint).
+
+    Parameters
+    ----------
+    matrices : callable
+        ``matrices(x, samples)`` → (k, n, n) state matrices of the samples ``samples`` (all if
+        None), or None where they do not exist. ∂A_j/∂x_i comes from forward differences of
+        that one sample's matrix (√ε steps), which cost no eigenvalue problem; differencing the
+        constraint itself costs one eigenvalue problem per sample and variable.
+    x : (m,) array
+
+    Returns
+    -------
+    (m,) array or None
+        None where the rightmost eigenvalue is not simple (its derivative does not exist) or a
+        matrix does not exist; the caller differences the constraint then.
+    """
+    x = np.asarray(x, float)
+    mats = matrices(x, None)
+    if mats is None:
+        return None
+    j = int(np.argmax(np.linalg.eigvals(mats).real.max(axis=1)))
+    lam, W, V = scipy.linalg.eig(mats[j], left=True, right=True)
+    i = int(np.argmax(lam.real))
+    v, w = V[:, i], W[:, i]
+    wv = np.vdot(w, v)
+    gap = np.min(np.abs(np.delete(lam, i) - lam[i])) if len(lam) > 1 else np.inf
+    if abs(wv) < 1e-10 * np.linalg.norm(w) * np.linalg.norm(v) or gap < 1e-8 * max(1.0, abs(lam[i])):
+        return None
+    h = _SLSQP_EPS * np.maximum(1.0, np.abs(x))
+    grad = np.empty(len(x))
+    for k in range(len(x)):
+        xk = x.copy()
+        xk[k] += h[k]
+        mk = matrices(xk, [j])
+        if mk is None:
+            return None
+        grad[k] = np.real(np.vdot(w, (mk[0] - mats[j]) @ v) / wv) / ((x[k] + h[k]) - x[k])
+    return grad
 
 
 def _params_to_ss(p, n) -> ct.StateSpace:
@@ -523,12 +568,36 @@ class DKOptions:
     time_limit: float | None = None
 
 
-#: ``fcsitl design --method mu --draft``: a µ design in a few seconds while weights or the
-#: airframe are being tuned: three D-K iterations without the order candidates, then a shorter
-#: polish (8 rounds, 150 frequencies). Measured (docs/benchmarks.md, "µ synthesis, draft"):
-#: pitch order 6, RP µ 0.9863; roll order 6, RP µ 0.9715 (the default: 0.97524 / 0.96803; the
-#: thesis: 0.975 / 0.966); about 2.5 s of CPU per axis instead of 10.
-DRAFT = {"max_iter": 3, "candidates": False, "polish_rounds": 8, "polish_n_freq": 150}
+#: What ``fcsitl design --method mu`` runs on top of :class:`DKOptions`'s defaults (which are what
+#: ``--thorough`` runs): three D-K iterations without the order candidates, then an 8-round
+#: polish on 150 frequencies. Measured on two machines (docs/benchmarks.md, "µ synthesis:
+#: the command's profile"): pitch order 6, RP µ 0.9863 / 0.9780, roll order 6, RP µ 0.9715 /
+#: 0.9712, against the thorough 0.9752 / 0.9792 and 0.9680 / 0.9700 (thesis 0.975 / 0.966),
+#: in a quarter of the time; the longer search is better on one machine, not on the other.
+QUICK = {"max_iter": 3, "candidates": False, "polish_rounds": 8, "polish_n_freq": 150}
+
+
+def design_options(given: dict | None = None, *, thorough: bool = False) -> dict:
+    """The :func:`dk_iteration` options of ``fcsitl design --method mu``.
+
+    Parameters
+    ----------
+    given : dict, optional
+        Options the user named (``--max-iter``, ``--mu-mode``, ``--no-polish``); they win.
+    thorough : bool
+        ``--thorough``: :class:`DKOptions`'s own defaults (8 D-K iterations with the order
+        candidates, a 25-round polish on 400 frequencies) instead of :data:`QUICK`.
+
+    Returns
+    -------
+    dict
+        ``{"polish": True, **QUICK, **given}``; without :data:`QUICK` when ``thorough`` or when
+        the polish is off (D-K alone needs its iterations: the three of :data:`QUICK` end at RP
+        µ 1.27 on pitch).
+    """
+    given = dict(given or {})
+    base = {} if thorough or not given.get("polish", True) else QUICK
+    return {"polish": True, **base, **given}
 
 
 @dataclass(frozen=True)
@@ -1289,23 +1358,33 @@ def mu_k_polish(
             return np.sqrt(np.sum(np.abs(F) ** 2, axis=(-2, -1)))
         return np.linalg.norm(F, ord=2, axis=(-2, -1))
 
+    def sampled_matrices(x, samples=None):
+        """The closed-loop state matrices of the perturbed loops at ``x = (p, t)``, one per
+        sampled δ (scaled by 1/t; ``samples``: their indices, all if None); None where a
+        sample's ``I - Δ D11`` is singular."""
+        p, t = x[:-1], x[-1]
+        d = dl if samples is None else dl[samples]
+        Acl, Bcl, Ccl, Dcl = lft_abcd(P_abcd, canonical_realization(*unpack(p)), nmeas, ncon)
+        B1, C1, D11 = Bcl[:, :nr], Ccl[:nr], Dcl[:nr, :nr]
+        Dd = np.zeros((len(d), nr, nr))
+        Dd[:, np.arange(nr), np.arange(nr)] = d / t
+        try:
+            Xd = np.linalg.solve(np.eye(nr) - Dd @ D11, Dd)
+        except np.linalg.LinAlgError:
+            return None
+        return Acl + B1 @ Xd @ C1
+
     def worst_poles(X):
         """Largest real part of the closed-loop poles over the sampled δ (scaled by 1/t) for every
         row ``x = (p, t)`` of ``X``; inf where a sample's ``I - Δ D11`` is singular."""
         out = np.empty(len(X))
         mats, rows = [], []
         for j, x in enumerate(X):
-            p, t = x[:-1], x[-1]
-            Acl, Bcl, Ccl, Dcl = lft_abcd(P_abcd, canonical_realization(*unpack(p)), nmeas, ncon)
-            B1, C1, D11 = Bcl[:, :nr], Ccl[:nr], Dcl[:nr, :nr]
-            Dd = np.zeros((len(dl), nr, nr))
-            Dd[:, np.arange(nr), np.arange(nr)] = dl / t
-            try:
-                Xd = np.linalg.solve(np.eye(nr) - Dd @ D11, Dd)
-            except np.linalg.LinAlgError:
+            m = sampled_matrices(x)
+            if m is None:
                 out[j] = np.inf
                 continue
-            mats.append(Acl + B1 @ Xd @ C1)
+            mats.append(m)
             rows.append(j)
         if rows:
             ev = np.linalg.eigvals(np.stack(mats))
@@ -1384,6 +1463,9 @@ def mu_k_polish(
             return J
 
         def scon_jac(x, bounds=bounds):
+            g = rightmost_pole_gradient(sampled_matrices, x)
+            if g is not None:
+                return -g
             return _slsqp_jacobian(lambda X: (-stab_margin - worst_poles(X))[:, None], x, bounds)
 
         try:
@@ -1400,7 +1482,10 @@ def mu_k_polish(
                 options={"maxiter": 50},
             )
             pn = r.x[:-1]
-            tn = fixed_point(pn, max(r.x[-1], 1e-3))
+            # the step improves iff the level's root is below c: with objective(pn, ·) - · decreasing
+            # that is objective(pn, c) <= c, one evaluation (a failed step's root would take ~40)
+            c = t * (1 - 1e-7)
+            tn = fixed_point(pn, max(r.x[-1], 1e-3)) if objective(pn, c) <= c else np.inf
         except (ValueError, np.linalg.LinAlgError, RuntimeError):
             tn = np.inf
         if tn < t * (1 - 1e-7):

@@ -55,6 +55,7 @@ def design(
     fast: str | None = None,
     order: int | None = None,
     mu_options: dict | None = None,
+    mu_thorough: bool = False,
     progress: Callable[[str], None] | None = None,
 ) -> DesignOutcome:
     """Design one axis's controller with ``method`` and return its coefficient document.
@@ -78,6 +79,11 @@ def design(
         DI), keep them through Tustin (default for µ, whose D-K controllers carry fast poles
         from the D-scale fits), or residualize them. The discrete loop with the nominal plant
         (zero-order hold at the loop rate) must be stable in every case.
+    mu_options : dict, optional
+        µ: :class:`fcsitl.design.musyn.DKOptions` fields the user named; they win over the profile.
+    mu_thorough : bool
+        µ: the longer D-K search and polish (``--thorough``) instead of the quick profile
+        (:func:`fcsitl.design.musyn.design_options`).
     """
     if method not in METHODS:
         raise DesignError(f"unknown method {method!r}; choose one of {', '.join(METHODS)}")
@@ -89,7 +95,9 @@ def design(
             f"--rate {rate:g} Hz is outside the loop rates [{schema.MIN_RATE_HZ:g}, {schema.MAX_RATE_HZ:g}] Hz"
         )
     try:
-        return _design(method, ax, af, rate, gamma, factor, prewarp_rad_s, fast, order, mu_options, progress)
+        return _design(
+            method, ax, af, rate, gamma, factor, prewarp_rad_s, fast, order, mu_options, mu_thorough, progress
+        )
     except np.linalg.LinAlgError as e:  # values that make a Riccati equation or a discretization singular
         raise DesignError(
             f"{af.source or af.name}: the {method} design of {axis} at {rate:g} Hz is numerically singular ({e}); "
@@ -97,7 +105,9 @@ def design(
         ) from None
 
 
-def _design(method, ax, af, rate, gamma, factor, prewarp_rad_s, fast, order, mu_options, progress) -> DesignOutcome:
+def _design(
+    method, ax, af, rate, gamma, factor, prewarp_rad_s, fast, order, mu_options, mu_thorough, progress
+) -> DesignOutcome:
     axis = ax.name
     say = progress or (lambda s: None)
     figures: dict = {}
@@ -129,16 +139,18 @@ def _design(method, ax, af, rate, gamma, factor, prewarp_rad_s, fast, order, mu_
         design_inputs.update(di_wn=ax.di_wn, di_zeta=ax.di_zeta, attitude_gain=ax.di_attitude_gain)
     else:  # mu
         try:
-            from .musyn import dk_iteration
+            from .musyn import design_options, dk_iteration
         except ImportError:
             raise DesignError("µ-synthesis (D-K iteration) is not available in this build") from None
         P = generalized_plant(ax)
         # the µ-K polish is on by default: D-K alone stalls at RP µ 1.010 on pitch (docs/mu.md §8)
-        opts = {"polish": True, **(mu_options or {})}
-        extra = {k: v for k, v in opts.items() if k != "polish"}
+        given = dict(mu_options or {})
+        opts = design_options(given, thorough=mu_thorough)
+        extra = {k: v for k, v in given.items() if k != "polish"}
         say(
             f"{axis}: µ-synthesis by D-K iteration"
             + (", then the µ-K polish" if opts["polish"] else "")
+            + (" (thorough)" if mu_thorough else "")
             + "".join(f", {k} {v}" for k, v in extra.items())
         )
         K, info = dk_iteration(P, progress=say, **opts)

@@ -165,17 +165,17 @@ def bytecode_cache(tmp_path_factory):
 
 @pytest.fixture(scope="session")
 def mu_pitch_dk(tmp_path_factory):
-    """``(K, info)`` of the D-K iteration with the µ-K polish on the pitch axis, the thorough
-    profile: what ``fcsitl design --method mu --axis pitch --thorough`` runs
-    (``dk_iteration(P, polish=True)``; its 8 D-K iterations are what tests/test_musyn_pitch.py
-    compares with the thesis's Table 7; the command's quick default: tests/test_musyn_default.py);
-    computed once per test run for the D-K tests and the export of µ controllers (6-10 s)."""
+    """``(K, info)`` of what ``fcsitl design --method mu --axis pitch`` runs: the quick profile's
+    D-K iteration and µ-K polish (``dk_iteration(P, **design_options())``); computed once per test
+    run for the µ tests (tests/test_musyn_pitch.py, tests/test_musyn_default.py) and the export of
+    µ controllers (2-5 s; the thorough profile took 10-22 s here, and its D-K alone is tested by
+    tests/test_musyn_pitch.py)."""
 
     def compute():
-        from fcsitl.design.musyn import dk_iteration
+        from fcsitl.design.musyn import design_options, dk_iteration
         from fcsitl.models.generalized import generalized_plant
 
-        return dk_iteration(generalized_plant(load_airframe().axis("pitch")), polish=True)
+        return dk_iteration(generalized_plant(load_airframe().axis("pitch")), **design_options())
 
     return shared_result(tmp_path_factory, "mu_pitch_dk", compute)
 

@@ -21,13 +21,14 @@ from fcsitl.campaign.spec import load_campaign
 pytestmark = pytest.mark.slow
 
 
-def _start(*args) -> subprocess.Popen:
+def _start(*args, env=None) -> subprocess.Popen:
     return subprocess.Popen(
         [sys.executable, "-m", "fcsitl", "campaign", *map(str, args), "-q"],
         stdout=subprocess.PIPE,
         stderr=subprocess.PIPE,
         text=True,
         start_new_session=True,
+        env=None if env is None else {**os.environ, **env},
     )
 
 
@@ -66,9 +67,11 @@ def reference(tmp_path_factory, hinf):  # noqa: F811
 def test_ctrl_c_then_resume_equals_an_uninterrupted_run(tmp_path, reference):
     f, ref = reference
     out = tmp_path / "interrupted"
-    p = _start(f, "--out", out)
+    # the campaign waits for the signal after its 3rd chunk (engine docstring): the Ctrl-C lands
+    # there whatever the machine's load, not in a race with the 12 chunks still to fly
+    p = _start(f, "--out", out, env={"FCSITL_CAMPAIGN_PAUSE_AFTER_CHUNKS": "3"})
     try:
-        _wait_for_chunks(out, 2, p)
+        _wait_for_chunks(out, 3, p)
         p.send_signal(signal.SIGINT)
         _, err = p.communicate(timeout=60)
     finally:
@@ -76,7 +79,7 @@ def test_ctrl_c_then_resume_equals_an_uninterrupted_run(tmp_path, reference):
     assert p.returncode == 130, err
     assert "--resume" in err
     done = len(list((out / "results" / "hinf").glob("chunk-*.parquet")))
-    assert 2 <= done < 15  # some but not all of the 15 chunks
+    assert done == 3  # of the 15 chunks
     assert not (out / "summary.json").exists()
     r = _start("--resume", out)
     try:

@@ -268,14 +268,15 @@ def _mu_pitch_reduced(K, order):
 @pytest.mark.slow
 @pytest.mark.parametrize("order", [None, 8], ids=["full", "reduced8"])
 def test_mu_controllers_export_compile_and_pass(order, tmp_path, mu_pitch_doc, mu_pitch_dk):
-    """µ-synthesis controllers: the polished one `fcsitl design --method mu --thorough` writes (order 6), and
-    the D-K iteration's own controller (order 28) reduced to 8 states by balanced truncation."""
+    """µ-synthesis controllers: the polished one `fcsitl design --method mu` writes (order 6), and
+    the D-K iteration's own controller (order 10 after the quick profile's 3 iterations) reduced
+    to 8 states by balanced truncation."""
     pytest.importorskip("fcsitl.design.musyn", reason="µ-synthesis (fcsitl.design.musyn) has not landed yet")
     if order is not None:
         pytest.importorskip(
             "fcsitl.design.reduce", reason="controller reduction (fcsitl.design.reduce) has not landed yet"
         )
-    # the D-K run of `fcsitl design --method mu --axis pitch --thorough`, shared with test_musyn_pitch (conftest)
+    # the D-K run of `fcsitl design --method mu --axis pitch`, shared with test_musyn_pitch (conftest)
     _, info = mu_pitch_dk
     assert info["dk_controller"].nstates > 8  # a reduction that removes states
     out = mu_pitch_doc if order is None else _mu_pitch_reduced(info["dk_controller"], order)

@@ -33,8 +33,11 @@ def test_design_options_profiles():
 
 @pytest.mark.slow
 @pytest.mark.parametrize("axis", ["pitch", "roll"])
-def test_default_gives_a_six_state_controller_with_robust_performance(af, axis):
-    K, info = dk_iteration(generalized_plant(af.axis(axis)), **design_options())
+def test_default_gives_a_six_state_controller_with_robust_performance(af, axis, request):
+    if axis == "pitch":  # the same call, computed once per run (conftest)
+        K, info = request.getfixturevalue("mu_pitch_dk")
+    else:
+        K, info = dk_iteration(generalized_plant(af.axis(axis)), **design_options())
     pol = info["polish"]
     assert len(info["iterations"]) <= QUICK["max_iter"]
     assert all(it["candidates_tried"] <= 1 for it in info["iterations"])  # the automatic orders only

@@ -1,5 +1,6 @@
-"""D-K iteration on the pitch axis: what D-K alone reaches (1.0101), and the µ-K polish that takes
-the pitch loop below RP µ = 1 (docs/mu.md §6, §8)."""
+"""D-K iteration on the pitch axis: what D-K alone reaches (the thorough 8 iterations, ~1.012), and
+the µ-K polish of the command's quick profile that takes the pitch loop below RP µ = 1 (docs/mu.md
+§6, §8)."""
 
 import control as ct
 import numpy as np
@@ -8,7 +9,7 @@ import pytest
 from fcsitl.airframe import load_airframe
 from fcsitl.analysis.mu import RP_BLOCKS
 from fcsitl.analysis.robust import robust_analysis
-from fcsitl.design.musyn import canonical_realization, lft_abcd, mu_k_polish
+from fcsitl.design.musyn import canonical_realization, dk_iteration, lft_abcd, mu_k_polish
 from fcsitl.errors import FcsitlError
 from fcsitl.models.generalized import generalized_plant
 
@@ -17,8 +18,16 @@ P = generalized_plant(load_airframe().axis("pitch"))
 
 @pytest.fixture(scope="module")
 def pitch(mu_pitch_dk):
-    K, info = mu_pitch_dk  # dk_iteration(P, polish=True), shared with test_export_c (conftest)
+    K, info = mu_pitch_dk  # the command's quick profile, shared with test_export_c (conftest)
     return K, info, robust_analysis("pitch", info["dk_controller"]), robust_analysis("pitch", K)
+
+
+@pytest.fixture(scope="module")
+def pitch_dk_alone():
+    """D-K alone with DKOptions's defaults (8 iterations with the order candidates: what
+    ``--no-polish`` and the thorough profile's D-K run)."""
+    K, info = dk_iteration(P)
+    return K, info, robust_analysis("pitch", K)
 
 
 @pytest.mark.slow
@@ -32,19 +41,23 @@ def test_pitch_first_iteration_matches_thesis(pitch):
 
 
 @pytest.mark.slow
-def test_pitch_dk_value_we_reach(pitch):
+def test_pitch_dk_value_we_reach(pitch_dk_alone):
     # D-K alone (complex-µ D step): measured 1.0120 refined mixed µ (1.0101 with
-    # fit_random_starts=4, the default before; docs/mu.md §7); the complex µ curve is equalized at
-    # ~1.01 from 1e-3 to 1e3 rad/s while the real-δ µ has slack at 4-40 rad/s (docs/mu.md §8)
-    _, _, r, _ = pitch
+    # fit_random_starts=4, the default before; docs/mu.md §7; 1.0128 and 1.0163 on two AMD EPYC
+    # machines on 2026-12-24: the path depends on the last bits of the linear algebra); the
+    # complex µ curve is equalized at ~1.01 from 1e-3 to 1e3 rad/s while the real-δ µ has slack
+    # at 4-40 rad/s (docs/mu.md §8)
+    _, info, r = pitch_dk_alone
+    assert "polish" not in info or not info["polish"]
     assert r["rp"]["upper"] == pytest.approx(1.0120, abs=0.005)
     assert r["rp"]["gap"] < 1e-4  # measured 1.4e-5 (the peak lower bound comes from a grid point 3e-3 rad/s)
 
 
 @pytest.mark.slow
 def test_pitch_dk_reaches_robust_performance(pitch):
-    # with the µ-K polish (dk_iteration(..., polish=True)): measured RP µ 0.9752-0.9766 at order 6
-    # (thesis 0.975), upper = lower to ~1e-13 (the 60 s target is measured by tools/bench_mu.py)
+    # the quick profile's µ-K polish from its D-K controller (iteration 3, RP µ ~1.26): measured RP
+    # µ 0.9863 and 0.9891 at order 6 on two machines (thesis 0.975; the thorough profile 0.975-0.979),
+    # upper = lower to ~1e-13 (the time is measured by tools/bench_mu.py)
     K, info, r_dk, r = pitch
     assert r["rp"]["upper"] < 1.0
     assert r["rp"]["gap"] < 1e-4

@@ -16,6 +16,11 @@ or when), so an interrupted campaign finished by ``--resume`` equals an uninterr
 for file. Without ``--workers`` / ``--scheduler`` everything runs in this process; with them a
 ``dask.distributed`` client sends chunks as tasks and writes results as they finish
 (``as_completed``); a chunk lost with its worker is sent again.
+
+For tests of the interruption itself, ``FCSITL_CAMPAIGN_PAUSE_AFTER_CHUNKS=N`` (a positive
+integer; anything else is ignored) makes the run wait for a signal after it has written its
+N-th chunk, so that a Ctrl-C (SIGINT) or SIGTERM lands at a known point instead of a race with
+the chunks still running.
 """
 
 from __future__ import annotations
@@ -601,10 +606,13 @@ class Campaign:
         if not tasks:
             return
         self.say(f"{len(tasks)} chunks of <= {self.spec.chunk} flights, {ex.name}")
-        for t, cols in ex.run(self.contexts, tasks):
+        pause_after = _pause_after_chunks()
+        for written, (t, cols) in enumerate(ex.run(self.contexts, tasks), start=1):
             name, cid = t[0], t[1]
             _write_parquet(cols, chunk_path(self.out, name, cid))
             pr.add(len(t[2]))
+            while written == pause_after:  # until a signal: its handler raises KeyboardInterrupt here
+                time.sleep(0.5)  # (a sleep loop, not signal.pause(): a signal just before it is not lost)
 
     # -- run ------------------------------------------------------------------------------
     def run(self) -> dict:
@@ -634,6 +642,15 @@ class Campaign:
         summary["timing"]["total_s"] = time.perf_counter() - t0
         _write_json(summary, self.out / "summary.json")
         return summary
+
+
+def _pause_after_chunks() -> int | None:
+    """``FCSITL_CAMPAIGN_PAUSE_AFTER_CHUNKS`` (module docstring), or None."""
+    try:
+        n = int(os.environ.get("FCSITL_CAMPAIGN_PAUSE_AFTER_CHUNKS", ""))
+    except ValueError:
+        return None
+    return n if n > 0 else None
 
 
 def threading_main() -> bool:

@@ -23,9 +23,9 @@ methods:
   di     dynamic inversion with second-order desired dynamics and an attitude outer loop
   mu     µ-synthesis: three D-K iterations (complex µ in the D step, like dkit; --mu-mode
          mixed for mixed-µ D scalings), then a µ-K polish of a 6-state controller on the
-         real-parameter robust-performance level: RP µ 0.978-0.986 pitch, 0.971 roll (thesis
-         0.975 / 0.966) in about 2 s of work per axis. --thorough: eight D-K iterations with
-         order candidates and a longer polish, 4x the time (0.975-0.979 / 0.968-0.970).
+         real-parameter robust-performance level: RP µ 0.986-0.989 pitch, 0.971-0.972 roll
+         (thesis 0.975 / 0.966) in 2-3 s per axis. --thorough: eight D-K iterations with
+         order candidates and a longer polish, 3-4x the time (0.975-0.979 / 0.968-0.970).
          --no-polish: D-K alone (the thorough iterations; stalls at RP µ 1.01 on pitch)
 
 examples:

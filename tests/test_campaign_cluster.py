@@ -14,6 +14,7 @@ from pathlib import Path
 
 import pytest
 from test_campaign import assert_same_tables, campaign_file, hinf, table_dict  # noqa: F401 - fixture
+from test_interrupt_early import default_sigint
 
 from fcsitl.campaign.engine import Campaign
 from fcsitl.campaign.spec import load_campaign
@@ -29,6 +30,9 @@ def _start(*args, env=None) -> subprocess.Popen:
         text=True,
         start_new_session=True,
         env=None if env is None else {**os.environ, **env},
+        # a Ctrl-C reaches a terminal's foreground job; a suite run as a shell's background job
+        # (CI, a benchmark in the background) passes SIGINT on ignored, and the run would go on
+        preexec_fn=default_sigint,
     )
 
 

@@ -25,7 +25,7 @@ methods:
          mixed for mixed-µ D scalings), then a µ-K polish of a 6-state controller on the
          real-parameter robust-performance level: RP µ 0.986-0.989 pitch, 0.971-0.972 roll
          (thesis 0.975 / 0.966) in 2-3 s per axis. --thorough: eight D-K iterations with
-         order candidates and a longer polish, 3-4x the time (0.975-0.979 / 0.968-0.970).
+         order candidates and a longer polish, 4-8x the time (0.975-0.976 / 0.968-0.969).
          --no-polish: D-K alone (the thorough iterations; stalls at RP µ 1.01 on pitch)
 
 examples:
@@ -79,7 +79,7 @@ def register(sub) -> None:
         "--thorough",
         action="store_true",
         help="mu: the longer search: 8 D-K iterations with order candidates, then a 25-round polish "
-        "on 400 frequencies (about 4x the time; still order 6, judged by the same refined mixed-µ peak)",
+        "on 400 frequencies (4-8x the time; still order 6, judged by the same refined mixed-µ peak)",
     )
     p.add_argument("-o", "--output", metavar="FILE", help="coefficient file to write (default: METHOD_AXIS.json)")
     p.add_argument("--no-analysis", action="store_true", help="skip the analysis of the designed loop")

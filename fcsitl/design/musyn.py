@@ -571,9 +571,9 @@ class DKOptions:
 #: What ``fcsitl design --method mu`` runs on top of :class:`DKOptions`'s defaults (which are what
 #: ``--thorough`` runs): three D-K iterations without the order candidates, then an 8-round
 #: polish on 150 frequencies. Measured on two machines (docs/benchmarks.md, "µ synthesis:
-#: the command's profile"): pitch order 6, RP µ 0.9863 / 0.9780, roll order 6, RP µ 0.9715 /
-#: 0.9712, against the thorough 0.9752 / 0.9792 and 0.9680 / 0.9700 (thesis 0.975 / 0.966),
-#: in a quarter of the time; the longer search is better on one machine, not on the other.
+#: the command's profile"): pitch order 6, RP µ 0.9863 / 0.9891, roll order 6, RP µ 0.9715 /
+#: 0.9712, against the thorough 0.9752 / 0.9755 and 0.9680 / 0.9694 (thesis 0.975 / 0.966),
+#: in a quarter to an eighth of the time.
 QUICK = {"max_iter": 3, "candidates": False, "polish_rounds": 8, "polish_n_freq": 150}
 
 

@@ -316,6 +316,9 @@ def test_rightmost_pole_gradient_is_the_derivative_of_the_stability_constraint()
         g = rightmost_pole_gradient(mats, x)
         fd = np.array([(worst(x + e) - worst(x - e)) / 2e-6 for e in 1e-6 * np.eye(m)])
         np.testing.assert_allclose(g, fd, atol=1e-5 * np.max(np.abs(fd)))
+        # the batched perturbations (one call for every perturbed point) give the same numbers
+        rows = lambda X, j, mats=mats: np.stack([mats(r, [j])[0] for r in X])  # noqa: E731
+        np.testing.assert_array_equal(rightmost_pole_gradient(mats, x, rows), g)
     jordan = np.array([[[-1.0, 1.0, 0.0], [0.0, -1.0, 0.0], [0.0, 0.0, -5.0]]])
     assert rightmost_pole_gradient(lambda x, s: jordan + x[0] * np.eye(3), np.zeros(1)) is None
 

@@ -232,7 +232,7 @@ def _slsqp_jacobian(fun_rows, x, bounds):
     return J.ravel() if J.shape[0] == 1 else J
 
 
-def rightmost_pole_gradient(matrices, x):
+def rightmost_pole_gradient(matrices, x, rows=None):
     """Gradient of ``max over samples of max Re λ(A_j(x))`` at ``x``: the first-order sensitivity
     ``Re(wᴴ (∂A_j/∂x_i) v / (wᴴ v))`` of the rightmost eigenvalue over the samples, with its right
     and left eigenvectors ``v``, ``w`` (the polish's stability constraint).
@@ -245,6 +245,9 @@ def rightmost_pole_gradient(matrices, x):
         that one sample's matrix (√ε steps), which cost no eigenvalue problem; differencing the
         constraint itself costs one eigenvalue problem per sample and variable.
     x : (m,) array
+    rows : callable, optional
+        ``rows(X, j)`` → (len(X), n, n): sample ``j``'s matrix at every row of ``X`` in one call
+        (the perturbed points); default: ``matrices`` once per row.
 
     Returns
     -------
@@ -265,15 +268,16 @@ def rightmost_pole_gradient(matrices, x):
     if abs(wv) < 1e-10 * np.linalg.norm(w) * np.linalg.norm(v) or gap < 1e-8 * max(1.0, abs(lam[i])):
         return None
     h = _SLSQP_EPS * np.maximum(1.0, np.abs(x))
-    grad = np.empty(len(x))
-    for k in range(len(x)):
-        xk = x.copy()
-        xk[k] += h[k]
-        mk = matrices(xk, [j])
-        if mk is None:
-            return None
-        grad[k] = np.real(np.vdot(w, (mk[0] - mats[j]) @ v) / wv) / ((x[k] + h[k]) - x[k])
-    return grad
+    X = x[None, :] + np.diag(h)
+    if rows is not None:
+        mk = rows(X, j)
+    else:
+        got = [matrices(xk, [j]) for xk in X]
+        mk = None if any(m is None for m in got) else np.stack([m[0] for m in got])
+    if mk is None:
+        return None
+    dA_v = (mk - mats[j][None]) @ v  # (m, n)
+    return np.real((dA_v @ np.conj(w)) / wv) / ((x + h) - x)
 
 
 def _params_to_ss(p, n) -> ct.StateSpace:
@@ -1374,6 +1378,34 @@ def mu_k_polish(
             return None
         return Acl + B1 @ Xd @ C1
 
+    A, B, C, D = P_abcd
+    nwp = B.shape[1] - ncon
+    nzp = C.shape[0] - nmeas
+    B1p, B2p, C1p, C2p = B[:, :nwp], B[:, nwp:], C[:nzp], C[nzp:]
+    D11p, D12p, D21p, D22p = D[:nzp, :nwp], D[:nzp, nwp:], D[nzp:, :nwp], D[nzp:, nwp:]
+
+    def sample_rows(X, j):
+        """Sample ``j``'s perturbed closed-loop state matrix at every row ``x = (p, t)`` of
+        ``X`` in one batched computation (what :func:`sampled_matrices` gives row by row, with
+        :func:`lft_abcd`'s formulas on a leading axis); None where ``I - Δ D11`` is singular."""
+        ks = [canonical_realization(*unpack(x[:-1])) for x in X]
+        Ak, Bk, Ck, Dk = (np.stack([k[i] for k in ks]) for i in range(4))
+        E = np.linalg.inv(np.eye(nmeas) - D22p @ Dk)
+        Ay, Ayk, By = E @ C2p, E @ D22p @ Ck, E @ D21p
+        Ux, Uxk, Uw = Dk @ Ay, Ck + Dk @ Ayk, Dk @ By
+        top = np.concatenate([A + B2p @ Ux, np.broadcast_to(B2p, (len(X),) + B2p.shape) @ Uxk], axis=2)
+        Acl = np.concatenate([top, np.concatenate([Bk @ Ay, Ak + Bk @ Ayk], axis=2)], axis=1)
+        B1 = np.concatenate([B1p + B2p @ Uw, Bk @ By], axis=1)[:, :, :nr]
+        C1 = np.concatenate([C1p + D12p @ Ux, np.broadcast_to(D12p, (len(X),) + D12p.shape) @ Uxk], axis=2)[:, :nr]
+        D11 = (D11p + D12p @ Uw)[:, :nr, :nr]
+        Dd = np.zeros((len(X), nr, nr))
+        Dd[:, np.arange(nr), np.arange(nr)] = dl[j][None, :] / X[:, -1:]
+        try:
+            Xd = np.linalg.solve(np.eye(nr) - Dd @ D11, Dd)
+        except np.linalg.LinAlgError:
+            return None
+        return Acl + B1 @ Xd @ C1
+
     def worst_poles(X):
         """Largest real part of the closed-loop poles over the sampled δ (scaled by 1/t) for every
         row ``x = (p, t)`` of ``X``; inf where a sample's ``I - Δ D11`` is singular."""
@@ -1402,14 +1434,27 @@ def mu_k_polish(
 
     def fixed_point(p, t):
         """The sampled RP level: the root of objective(p, t) = t (objective is non-increasing in
-        t: a larger t shrinks the sampled box). Fixed-point steps, then bisection if needed."""
-        for _ in range(10):
-            v = objective(p, t)
+        t: a larger t shrinks the sampled box). Secant steps on objective(p, t) - t from a first
+        fixed-point step (the fixed-point steps alone converge linearly, ~15 evaluations to 1e-9;
+        the secant in 3-5), then bisection if needed."""
+        v = objective(p, t)
+        t_prev = v_prev = None
+        for _ in range(12):
             if not np.isfinite(v):
                 break
             if abs(v - t) <= 1e-9 * t:
                 return v
-            t = v
+            g = v - t
+            t_next = v  # a fixed-point step, unless the secant through the last two points has a root
+            if t_prev is not None:
+                g_prev = v_prev - t_prev
+                if g != g_prev:
+                    root = t - g * (t - t_prev) / (g - g_prev)
+                    if root > 0:
+                        t_next = root
+            t_prev, v_prev = t, v
+            t = t_next
+            v = objective(p, t)
         lo, hi = t, t
         while not objective(p, hi) <= hi:
             hi *= 1.5
@@ -1463,7 +1508,7 @@ def mu_k_polish(
             return J
 
         def scon_jac(x, bounds=bounds):
-            g = rightmost_pole_gradient(sampled_matrices, x)
+            g = rightmost_pole_gradient(sampled_matrices, x, sample_rows)
             if g is not None:
                 return -g
             return _slsqp_jacobian(lambda X: (-stab_margin - worst_poles(X))[:, None], x, bounds)

@@ -5,7 +5,7 @@ returns a 6-state controller with robust performance.
 The command promises order 6 and RP µ below 0.99 (docs/mu.md); the thesis's µ controllers reach
 0.975 (pitch) and 0.966 (roll) after its D-K iteration (Tables 7/8). The value itself is not the
 same on every machine: the D-K iteration's path depends on the last bits of the linear algebra
-(pitch 0.98625 / roll 0.97150 measured on one machine on 2026-12-15, 0.97796 / 0.97115 on an AMD
+(pitch 0.98625 / roll 0.97150 measured on one machine on 2026-12-15, 0.98910 / 0.97115 on an AMD
 EPYC on 2026-12-24; docs/benchmarks.md "µ synthesis: the command's profile"), so the test checks
 the promise and does not pin one machine's number. The thorough profile (``--thorough``, the
 library's :class:`~fcsitl.design.musyn.DKOptions` defaults) is tested in tests/test_musyn_pitch.py.

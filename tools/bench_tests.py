@@ -55,8 +55,19 @@ def run_suite(cwd: Path, extra: list[str], pythonpath: Path) -> dict:
         "exit": r.returncode,
         "summary": tail,
         "failed_tests": [ln.split(" ", 1)[1] for ln in r.stdout.splitlines() if ln.startswith(("FAILED ", "ERROR "))],
+        # what a failure said (pytest's FAILURES section, the last 20 000 characters): a failure
+        # seen once in a loaded run is otherwise lost with the run
+        "failures_text": _failures_section(r.stdout) if r.returncode else "",
         **counts,
     }
+
+
+def _failures_section(out: str, limit: int = 20_000) -> str:
+    start = out.find("= FAILURES =")
+    if start < 0:
+        start = out.find("= ERRORS =")
+    text = out[max(start, 0) :] if start >= 0 else out
+    return text[-limit:]
 
 
 PACKAGES = ("fcsitl", "firmware_model")

@@ -1163,7 +1163,8 @@ def lft_abcd(P_abcd, K_abcd, nmeas, ncon):
     ----------
     P_abcd, K_abcd : tuple of arrays
         ``(A, B, C, D)`` of the plant (last ``ncon`` inputs are controls, last ``nmeas``
-        outputs measurements) and of the controller.
+        outputs measurements) and of the controller; controllers stacked on leading axes (all
+        four matrices) give the closed loops stacked the same way.
     nmeas, ncon : int
 
     Returns
@@ -1172,7 +1173,7 @@ def lft_abcd(P_abcd, K_abcd, nmeas, ncon):
         The closed loop (states: the plant's, then the controller's).
     """
     A, B, C, D = P_abcd
-    Ak, Bk, Ck, Dk = K_abcd
+    Ak, Bk, Ck, Dk = (np.asarray(X, float) for X in K_abcd)
     nw = B.shape[1] - ncon
     nz = C.shape[0] - nmeas
     B1, B2 = B[:, :nw], B[:, nw:]
@@ -1183,9 +1184,20 @@ def lft_abcd(P_abcd, K_abcd, nmeas, ncon):
     Ayk = E @ D22 @ Ck
     By = E @ D21
     Ux, Uxk, Uw = Dk @ Ay, Ck + Dk @ Ayk, Dk @ By
-    Acl = np.block([[A + B2 @ Ux, B2 @ Uxk], [Bk @ Ay, Ak + Bk @ Ayk]])
-    Bcl = np.vstack([B1 + B2 @ Uw, Bk @ By])
-    Ccl = np.hstack([C1 + D12 @ Ux, D12 @ Uxk])
+    batch = Dk.shape[:-2]  # controllers stacked on leading axes give closed loops stacked the same way
+
+    def b(X):
+        return np.broadcast_to(X, batch + X.shape[-2:])
+
+    Acl = np.concatenate(
+        [
+            np.concatenate([b(A + B2 @ Ux), b(B2 @ Uxk)], axis=-1),
+            np.concatenate([b(Bk @ Ay), b(Ak + Bk @ Ayk)], axis=-1),
+        ],
+        axis=-2,
+    )
+    Bcl = np.concatenate([b(B1 + B2 @ Uw), b(Bk @ By)], axis=-2)
+    Ccl = np.concatenate([b(C1 + D12 @ Ux), b(D12 @ Uxk)], axis=-1)
     Dcl = D11 + D12 @ Uw
     return Acl, Bcl, Ccl, Dcl
 
@@ -1362,14 +1374,11 @@ def mu_k_polish(
             return np.sqrt(np.sum(np.abs(F) ** 2, axis=(-2, -1)))
         return np.linalg.norm(F, ord=2, axis=(-2, -1))
 
-    def sampled_matrices(x, samples=None):
-        """The closed-loop state matrices of the perturbed loops at ``x = (p, t)``, one per
-        sampled δ (scaled by 1/t; ``samples``: their indices, all if None); None where a
-        sample's ``I - Δ D11`` is singular."""
-        p, t = x[:-1], x[-1]
-        d = dl if samples is None else dl[samples]
-        Acl, Bcl, Ccl, Dcl = lft_abcd(P_abcd, canonical_realization(*unpack(p)), nmeas, ncon)
-        B1, C1, D11 = Bcl[:, :nr], Ccl[:nr], Dcl[:nr, :nr]
+    def close_samples(loop, d, t):
+        """State matrices of ``loop`` (``lft_abcd``'s, stacked or not) closed with diag(d / t)
+        (``d``: (k, nr) samples, ``t``: scalar or (k, 1)); None where ``I - Δ D11`` is singular."""
+        Acl, Bcl, Ccl, Dcl = loop
+        B1, C1, D11 = Bcl[..., :nr], Ccl[..., :nr, :], Dcl[..., :nr, :nr]
         Dd = np.zeros((len(d), nr, nr))
         Dd[:, np.arange(nr), np.arange(nr)] = d / t
         try:
@@ -1378,33 +1387,20 @@ def mu_k_polish(
             return None
         return Acl + B1 @ Xd @ C1
 
-    A, B, C, D = P_abcd
-    nwp = B.shape[1] - ncon
-    nzp = C.shape[0] - nmeas
-    B1p, B2p, C1p, C2p = B[:, :nwp], B[:, nwp:], C[:nzp], C[nzp:]
-    D11p, D12p, D21p, D22p = D[:nzp, :nwp], D[:nzp, nwp:], D[nzp:, :nwp], D[nzp:, nwp:]
+    def sampled_matrices(x, samples=None):
+        """The closed-loop state matrices of the perturbed loops at ``x = (p, t)``, one per
+        sampled δ (scaled by 1/t; ``samples``: their indices, all if None); None where a
+        sample's ``I - Δ D11`` is singular."""
+        loop = lft_abcd(P_abcd, canonical_realization(*unpack(x[:-1])), nmeas, ncon)
+        return close_samples(loop, dl if samples is None else dl[samples], x[-1])
 
     def sample_rows(X, j):
-        """Sample ``j``'s perturbed closed-loop state matrix at every row ``x = (p, t)`` of
-        ``X`` in one batched computation (what :func:`sampled_matrices` gives row by row, with
-        :func:`lft_abcd`'s formulas on a leading axis); None where ``I - Δ D11`` is singular."""
+        """Sample ``j``'s perturbed closed-loop state matrix at every row ``x = (p, t)`` of ``X``,
+        the controllers stacked through one :func:`lft_abcd` (the perturbed points of
+        :func:`rightmost_pole_gradient`); None where ``I - Δ D11`` is singular."""
         ks = [canonical_realization(*unpack(x[:-1])) for x in X]
-        Ak, Bk, Ck, Dk = (np.stack([k[i] for k in ks]) for i in range(4))
-        E = np.linalg.inv(np.eye(nmeas) - D22p @ Dk)
-        Ay, Ayk, By = E @ C2p, E @ D22p @ Ck, E @ D21p
-        Ux, Uxk, Uw = Dk @ Ay, Ck + Dk @ Ayk, Dk @ By
-        top = np.concatenate([A + B2p @ Ux, np.broadcast_to(B2p, (len(X),) + B2p.shape) @ Uxk], axis=2)
-        Acl = np.concatenate([top, np.concatenate([Bk @ Ay, Ak + Bk @ Ayk], axis=2)], axis=1)
-        B1 = np.concatenate([B1p + B2p @ Uw, Bk @ By], axis=1)[:, :, :nr]
-        C1 = np.concatenate([C1p + D12p @ Ux, np.broadcast_to(D12p, (len(X),) + D12p.shape) @ Uxk], axis=2)[:, :nr]
-        D11 = (D11p + D12p @ Uw)[:, :nr, :nr]
-        Dd = np.zeros((len(X), nr, nr))
-        Dd[:, np.arange(nr), np.arange(nr)] = dl[j][None, :] / X[:, -1:]
-        try:
-            Xd = np.linalg.solve(np.eye(nr) - Dd @ D11, Dd)
-        except np.linalg.LinAlgError:
-            return None
-        return Acl + B1 @ Xd @ C1
+        loop = lft_abcd(P_abcd, tuple(np.stack([k[i] for k in ks]) for i in range(4)), nmeas, ncon)
+        return close_samples(loop, np.repeat(dl[j][None, :], len(X), axis=0), X[:, -1:])
 
     def worst_poles(X):
         """Largest real part of the closed-loop poles over the sampled δ (scaled by 1/t) for every

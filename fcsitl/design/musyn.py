@@ -600,7 +600,7 @@ def design_options(given: dict | None = None, *, thorough: bool = False) -> dict
     dict
         ``{"polish": True, **QUICK, **given}``; without :data:`QUICK` when ``thorough`` or when
         the polish is off (D-K alone needs its iterations: the three of :data:`QUICK` end at RP
-        µ 1.27 on pitch).
+        µ 1.26-1.27 on pitch, measured on two machines).
     """
     given = dict(given or {})
     base = {} if thorough or not given.get("polish", True) else QUICK

@@ -22,6 +22,7 @@ examples:
   python -m firmware_model --coeffs hinf_pitch.json,hinf_roll.json --actuator-bus can --can-log fw_can.asc
   fcsitl keygen fw.key && python -m firmware_model --coeffs hinf_pitch.json --signing-key fw.key
   python -m firmware_model --coeffs hinf_pitch.json --duration 5 --json > fw_stats.json
+  python -m firmware_model --coeffs hinf_pitch.json,hinf_roll.json --dataflash flight.bin
 
 On start it prints 'READY hil=HOST:PORT gcs=HOST:PORT mode=... rate_hz=...'; the final
 statistics go to --stats-file as JSON, and with --json to stdout too (then the event log
@@ -140,6 +141,13 @@ def build_parser(can_options: bool = True) -> argparse.ArgumentParser:
     )
     p.add_argument("--json", action="store_true", help="print the final statistics as JSON on stdout at exit")
     p.add_argument(
+        "--dataflash",
+        default=None,
+        metavar="FILE",
+        help="write an ArduPilot DataFlash log (.bin: PARM, MSG, ATT, RATE, PIDR/PIDP each cycle; "
+        "written as FILE.tmp, renamed at exit)",
+    )
+    p.add_argument(
         "--duration",
         type=float,
         default=None,
@@ -223,6 +231,7 @@ def main(argv: Sequence[str] | None = None) -> int:
         signing_key=key,
         allow_unsigned_readonly=args.allow_unsigned_readonly,
         hil_peer=args.hil_peer,
+        dataflash=args.dataflash,
     )
     fw: Firmware | None = None
     stop_early: list[int] = []

@@ -43,3 +43,5 @@ class Config:
     allow_unsigned_readonly: bool = False
     #: the plant's address; None: the first sender of an accepted HIL_SENSOR (then fixed)
     hil_peer: Addr | None = None
+    #: ArduPilot DataFlash log file (``.bin``, firmware_model/dataflash.py); None: no log
+    dataflash: str | None = None

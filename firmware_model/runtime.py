@@ -50,6 +50,7 @@ from .state import SensorState
 from .stats import LoopCounters, comm_counts, lockstep_due, next_deadline, run_report
 
 if TYPE_CHECKING:
+    from .flightlog import FlightLog
     from .link.can_link import CanLink
 
 mavlink = contract.mavlink
@@ -134,6 +135,7 @@ class Firmware:
         self.due_us = math.nan
         self._ctl_buf = [0.0] * 16
         self.can: CanLink | None = None  #: the CAN actuator bus when cfg.can_bus is set (opened in open())
+        self.flight_log: FlightLog | None = None  #: the DataFlash log when cfg.dataflash is set (open())
         # ---- ground stations
         self.gcs = GcsService(
             link=self.gcs_link,
@@ -167,8 +169,10 @@ class Firmware:
         self.send_gcs(msg, addr)
 
     def statustext(self, severity: int, text: str) -> None:
-        """A STATUSTEXT to every ground station (the rooms' ``notify`` callable)."""
+        """A STATUSTEXT to every ground station (the rooms' ``notify`` callable), and to the log."""
         self.send_gcs(statustext(self.gcs_link.mav, severity, text))
+        if self.flight_log is not None:
+            self.flight_log.message(text)
 
     # ------------------------------------------------------------------ sockets
     def _bind(self, addr: Addr, flag: str) -> socket.socket:
@@ -199,6 +203,12 @@ class Firmware:
             self._gcs_socket_options(self.gcs_sock)
             if self.cfg.can_bus is not None:
                 self._open_can(self.cfg.can_bus)
+            if self.cfg.dataflash is not None:
+                from .flightlog import FlightLog
+
+                self.flight_log = FlightLog(
+                    self.cfg.dataflash, commander=self.commander, state=self.state, chain=self.chain
+                )
         except FirmwareError:
             self.close()
             raise
@@ -253,6 +263,9 @@ class Firmware:
         if self.can is not None:
             self.can.close()
             self.can = self.commander.servos = None
+        if self.flight_log is not None:
+            self.flight_log.close()
+            self.flight_log = None
 
     def _sendto(self, sock: socket.socket, data: bytes | bytearray | memoryview, addr: Addr) -> None:
         try:
@@ -448,6 +461,8 @@ class Firmware:
         cost = (time.perf_counter() - t0) * 1e6
         c.step_cost.add(cost)
         c.step_avg += 0.01 * (cost - c.step_avg)  # for SYS_STATUS load, O(1)
+        if self.flight_log is not None:
+            self.flight_log.cycle()
 
     def send_actuators(self, time_usec: int, flags: int) -> None:
         """HIL_ACTUATOR_CONTROLS with the chain's outputs (after the cycle's ArrayCommand on CAN)."""
@@ -504,6 +519,8 @@ class Firmware:
         )
         # Everything loaded so far lives for the whole run: move it out of the cyclic garbage
         # collector's reach, so a full collection costs microseconds instead of ~10 ms mid-loop.
+        if self.flight_log is not None:
+            self.flight_log.start(mode, self.rate_hz)
         gc.collect()
         gc.freeze()
         if self.cfg.lockstep:

@@ -95,7 +95,9 @@ def _lockstep(tmp_path, **kw):
 
 def _sample(fw, enc, t_us, pitch, q):
     m = enc.mav
-    data = enc.pack(m.hil_sensor_encode(t_us, 0, 0, 0, 0.0, q, 0, 0, 0, 0, 0, 0, 0, 0, contract.HIL_SENSOR_GYRO_BITS, 0))
+    data = enc.pack(
+        m.hil_sensor_encode(t_us, 0, 0, 0, 0.0, q, 0, 0, 0, 0, 0, 0, 0, 0, contract.HIL_SENSOR_GYRO_BITS, 0)
+    )
     q4 = contract.quaternion_from_euler(0.0, pitch)
     data += enc.pack(m.hil_state_quaternion_encode(t_us, q4, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0))
     fw.on_hil_datagram(data, ("127.0.0.1", 9))
@@ -132,7 +134,9 @@ def test_firmware_flight_log_in_process(tmp_path):
     rate = [m for m in msgs if m.get_type() == "RATE"]
     assert [m.TimeUS for m in pidp] == [2500 * k for k in range(n)]
     assert pidp[-1].Tar == pytest.approx(last_rate_cmd, rel=1e-6) and pidp[-1].P == pytest.approx(last_u, rel=1e-6)
-    assert pidp[-1].Act == pytest.approx(0.05, rel=1e-6) and pidp[-1].Err == pytest.approx(last_rate_cmd - 0.05, rel=1e-5)
+    assert pidp[-1].Act == pytest.approx(0.05, rel=1e-6) and pidp[-1].Err == pytest.approx(
+        last_rate_cmd - 0.05, rel=1e-5
+    )
     assert rate[-1].P == pytest.approx(math.degrees(0.05), rel=1e-6)
     assert rate[-1].PDes == pytest.approx(math.degrees(last_rate_cmd), rel=1e-6) and rate[-1].POut == pidp[-1].P
     att = [m for m in msgs if m.get_type() == "ATT"]

@@ -128,7 +128,11 @@ def test_default_controllers_end_to_end(tmp_path):
     r = s["run"]
     assert r["cycles"] == n and r["firmware_cycles"] == n
     assert r["lost_packets"] == 0 and r["resent_packets"] == 0 and r["stepped_on"] == 0
-    assert r["failsafes"] == 0 and r["sim_s"] == pytest.approx(4.5) and r["speed_factor"] > 1
+    assert r["failsafes"] == 0 and r["sim_s"] == pytest.approx(4.5)
+    # lockstep: simulated time is the plant's, whatever the wall clock did; the speed factor is
+    # reported (sim_s / wall_s) but how fast the machine was is no test (a loaded 2-core machine
+    # flew this at 0.84x real time; the speed itself is measured by tools/bench_sitl.py)
+    assert r["speed_factor"] == pytest.approx(r["sim_s"] / r["wall_s"], rel=1e-6) and r["speed_factor"] > 0
     for ax in ("pitch", "roll"):
         f = s["axes"][ax]
         assert f["step"]["overshoot_pct"] is not None and f["iae"] > 0 and f["peak_actuator"] > 0

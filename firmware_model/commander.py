@@ -34,6 +34,7 @@ from .link import contract
 from .params import MAX_FILE_BYTES as PARAMS_MAX_BYTES
 from .params import ParamError, ParamTable, controller_param, default_specs, gain_param, rate_limit_param
 from .state import SensorState
+from .sysid_mode import SysIdControl
 
 mavlink = contract.mavlink
 
@@ -187,6 +188,8 @@ class Commander:
                 gains=gains, rate_limits=lims, n_ctrl={a: len(v) for a, v in self.files.items()}, mode=int(mode)
             )
         )
+        #: the system-identification mode (entered by MAV_CMD_DO_SET_MODE, left on disarm)
+        self.sysid = SysIdControl(self.chain, self.params.get, log, notify)
         #: called with the name of every parameter that changed (the GCS streams listen)
         self.param_listeners: list[Callable[[str], None]] = []
         self.params_file = params_file
@@ -365,6 +368,7 @@ class Commander:
     def disarm(self, source: str) -> int:
         """Disarm (outputs to their safe value). Returns MAV_RESULT."""
         if self.armed:
+            self.sysid.leave("disarmed")
             self.armed = False
             self.chain.hold()
             self.log("disarmed", source=source)

@@ -120,11 +120,31 @@ def default_specs(
                 f"active {ax} coefficient file (index among the {ax} files of --coeffs)",
             )
         )
+    specs += sysid_specs()
     for _msgid, (name, hz) in contract.STREAMS.items():
         specs.append(ParamSpec(name, hz, 0.0, contract.MAX_STREAM_HZ, REAL32, "Hz", "GCS stream rate (0 off)"))
     for s in specs:
         assert len(s.name) <= 16, s.name
     return specs
+
+
+def sysid_specs() -> list[ParamSpec]:
+    """The system-identification mode's parameters (:mod:`firmware_model.control.sysid`):
+    ArduPilot's names, defaults and ranges (``ArduCopter/mode_systemid.cpp``, ``var_info``;
+    SID_MAGNITUDE has no range there), plus this firmware's two abort limits."""
+    return [
+        ParamSpec(
+            "SID_AXIS", 0, 0, 13, INT32, "", "SysID axis: 7 rate roll, 8 rate pitch, 10 mixer roll, 11 mixer pitch"
+        ),
+        ParamSpec("SID_MAGNITUDE", 15.0, 0.0, 360.0, REAL32, "deg/s or 0-1", "SysID chirp magnitude"),
+        ParamSpec("SID_F_START_HZ", 0.5, 0.01, 100.0, REAL32, "Hz", "SysID start frequency"),
+        ParamSpec("SID_F_STOP_HZ", 40.0, 0.01, 100.0, REAL32, "Hz", "SysID stop frequency"),
+        ParamSpec("SID_T_FADE_IN", 15.0, 0.0, 20.0, REAL32, "s", "SysID fade-in time"),
+        ParamSpec("SID_T_REC", 70.0, 0.0, 255.0, REAL32, "s", "SysID total sweep length"),
+        ParamSpec("SID_T_FADE_OUT", 2.0, 0.0, 5.0, REAL32, "s", "SysID fade-out time"),
+        ParamSpec("SID_ABORT_ATT", 0.7, 0.05, 1.5, REAL32, "rad", "SysID abort: attitude limit (either axis)"),
+        ParamSpec("SID_ABORT_RATE", 10.0, 0.1, 35.0, REAL32, "rad/s", "SysID abort: rate limit (either axis)"),
+    ]
 
 
 class ParamTable:

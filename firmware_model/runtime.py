@@ -454,9 +454,12 @@ class Firmware:
         if cm.flying(self.state.have_rate):
             if sensor_valid:
                 sp = cm.update_setpoint()
+                if cm.sysid.active:
+                    cm.sysid.cycle(self.state.fw_time, self.state.att, self.state.rate)
                 self.chain.step(sp.mode, sp.att, sp.rate, self.state.rate, self.state.att)
             # a rejected sample: the controller is not stepped, the last output is held
         else:
+            cm.sysid.leave("failsafe")
             self.chain.hold()
         cost = (time.perf_counter() - t0) * 1e6
         c.step_cost.add(cost)
@@ -473,6 +476,10 @@ class Firmware:
         c = self._ctl_buf
         c[0] = float(u[0])  # controls[] index = array index (axes.ARRAY_ORDER, asserted above)
         c[1] = float(u[1])
+        sid = self.commander.sysid.mode  # the sweep's log channels (docs/mavlink.md)
+        c[contract.SYSID_SIGNAL_INDEX] = sid.output
+        c[contract.SYSID_FREQ_INDEX] = sid.freq_hz
+        c[contract.SYSID_AXIS_INDEX] = float(sid.code)
         armed = self.commander.armed
         if self.can is not None:  # the servos' commands first; HIL_ACTUATOR_CONTROLS stays the lockstep token
             self.can.send(time_usec, self.counters.cycles, self.state.fw_time, u, armed)

@@ -153,6 +153,11 @@ class ControlChain:
         self.rate_cmd = np.zeros(2)
         self.att_cmd = np.zeros(2)
         self._int_att = np.zeros(2)
+        #: system-identification injection per axis (roll, pitch): added to the rate command
+        #: [rad/s] and to the controller's output ahead of the saturation [normalized]
+        #: (:mod:`firmware_model.control.sysid`; zero otherwise)
+        self.inject_rate = [0.0, 0.0]
+        self.inject_u = [0.0, 0.0]
         self._sig = np.zeros((2, len(SIGNALS)))
         self._active = False
         self._mode = -1
@@ -225,6 +230,7 @@ class ControlChain:
                 rc = sp_rate[i]
                 ac = self._int_att[i]
                 self._int_att[i] = ac + rc * self.dt
+            rc += self.inject_rate[i]
             self.att_cmd[i] = ac
             self.rate_cmd[i] = rc
             s = sig[i]
@@ -235,7 +241,15 @@ class ControlChain:
             s[4] = ac  # attitude_cmd
             s[5] = att[i]  # attitude
             c = self.ctrls[i]
-            self.u[i] = self.safe_output if c is None else c.step(s)
+            if c is None:
+                self.u[i] = self.safe_output
+            else:
+                u = c.step(s)
+                du = self.inject_u[i]
+                if du:
+                    u += du
+                    u = c.ctrl.u_max if u > c.ctrl.u_max else (c.ctrl.u_min if u < c.ctrl.u_min else u)
+                self.u[i] = u
         return self.u
 
 

@@ -1,9 +1,10 @@
 """COMMAND_LONG / COMMAND_INT: each command answered by exactly one COMMAND_ACK.
 
 Supported: arm/disarm (the commander decides), SET/GET_MESSAGE_INTERVAL (the ``SR_*``
-stream parameters), REQUEST_MESSAGE and REQUEST_AUTOPILOT_CAPABILITIES (telemetry), and
-PREFLIGHT_STORAGE (the commander's parameter file). Anything else is ``MAV_RESULT_UNSUPPORTED``;
-malformed parameters (NaN, Inf, a fraction where a whole number belongs) are DENIED. A
+stream parameters), REQUEST_MESSAGE and REQUEST_AUTOPILOT_CAPABILITIES (telemetry),
+PREFLIGHT_STORAGE (the commander's parameter file) and DO_SET_MODE (the SysID mode, entered
+with ArduCopter's custom mode 25 and left with any other). Anything else is
+``MAV_RESULT_UNSUPPORTED``; malformed parameters (NaN, Inf, a fraction where a whole number belongs) are DENIED. A
 requested message follows its ACK.
 """
 
@@ -13,6 +14,7 @@ import math
 from collections.abc import Sequence
 
 from ..commander import Commander
+from ..control import sysid
 from ..interfaces import Addr, EventLog, MavMessage, SendMessage
 from ..link import contract
 from .telemetry import Telemetry
@@ -95,6 +97,8 @@ class CommandHandler:
             after = mavlink.MAVLINK_MSG_ID_AUTOPILOT_VERSION
         elif cmd == mavlink.MAV_CMD_PREFLIGHT_STORAGE:
             result = cm.storage(whole(p[0]))
+        elif cmd == mavlink.MAV_CMD_DO_SET_MODE:
+            result = self._set_mode(whole(p[0]), whole(p[1]))
         ack = self.mav.command_ack_encode(cmd, result, 0, 0, m.get_srcSystem(), m.get_srcComponent())
         self.send(ack, addr)
         if isinstance(after, int):
@@ -103,6 +107,20 @@ class CommandHandler:
             self.send(after, addr)
         if result != mavlink.MAV_RESULT_ACCEPTED:
             self.log("command", cmd=cmd, result=result)
+
+    def _set_mode(self, base_mode: int, custom_mode: int) -> int:
+        """MAV_CMD_DO_SET_MODE with MAV_MODE_FLAG_CUSTOM_MODE_ENABLED: custom mode 25
+        (ArduCopter's SYSTEMID) enters the system-identification mode, any other custom mode
+        leaves it (the flight goes on in FLT_MODE)."""
+        if base_mode < 0 or not base_mode & mavlink.MAV_MODE_FLAG_CUSTOM_MODE_ENABLED or custom_mode < 0:
+            return int(mavlink.MAV_RESULT_DENIED)
+        cm = self.commander
+        if custom_mode == sysid.CUSTOM_MODE:
+            if cm.sysid.active:
+                return int(mavlink.MAV_RESULT_TEMPORARILY_REJECTED)
+            return cm.sysid.enter(cm.state.fw_time, cm.flying(cm.state.have_rate))
+        cm.sysid.leave("mode change")
+        return int(mavlink.MAV_RESULT_ACCEPTED)
 
     def _set_interval(self, mid: int, interval_us: float) -> int:
         """MAV_CMD_SET_MESSAGE_INTERVAL: -1 off, 0 default rate, > 0 the interval [µs]."""

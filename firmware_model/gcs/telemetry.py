@@ -14,6 +14,7 @@ from collections.abc import Callable, Sequence
 from .. import version_triple
 from ..axes import ARRAY_ORDER
 from ..commander import Commander
+from ..control import sysid
 from ..control.chain import MODE_ATTITUDE
 from ..interfaces import Addr, MavMessage, SendMessage
 from ..link import contract
@@ -140,13 +141,18 @@ class Telemetry:
             return int(mavlink.MAV_STATE_ACTIVE)
         return int(mavlink.MAV_STATE_STANDBY)
 
+    def custom_mode(self) -> int:
+        """HEARTBEAT custom_mode: FLT_MODE, or ArduCopter's SYSTEMID (25) while a sweep is on."""
+        cm = self.commander
+        return sysid.CUSTOM_MODE if cm.sysid.active else int(cm.params.get("FLT_MODE"))
+
     def heartbeat(self) -> MavMessage:
         cm = self.commander
         base = contract.MODE_HIL | (contract.MODE_ARMED if cm.armed else 0)
         if cm.sp.mode == MODE_ATTITUDE:
             base |= mavlink.MAV_MODE_FLAG_STABILIZE_ENABLED
         return self.mav.heartbeat_encode(
-            contract.MAV_TYPE, contract.MAV_AUTOPILOT, base, int(cm.params.get("FLT_MODE")), self.system_status(), 3
+            contract.MAV_TYPE, contract.MAV_AUTOPILOT, base, self.custom_mode(), self.system_status(), 3
         )
 
     def sys_status(self) -> MavMessage:

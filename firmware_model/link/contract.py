@@ -45,6 +45,12 @@ MAV_AUTOPILOT = mavlink.MAV_AUTOPILOT_GENERIC
 # --- HIL_ACTUATOR_CONTROLS -----------------------------------------------------------------
 CONTROL_INDEX = axes.CONTROL_INDEX  #: controls[] index per axis (defined in firmware_model.axes)
 MODE_ARMED = mavlink.MAV_MODE_FLAG_SAFETY_ARMED  # 128
+#: HIL_ACTUATOR_CONTROLS.controls[] channels of the system-identification mode (0 outside a
+#: sweep): the injected chirp [rad/s at the rate target, normalized at the mixer], its
+#: instantaneous frequency [Hz] and the SID_AXIS being flown (docs/mavlink.md)
+SYSID_SIGNAL_INDEX = 8
+SYSID_FREQ_INDEX = 9
+SYSID_AXIS_INDEX = 10
 MODE_HIL = mavlink.MAV_MODE_FLAG_HIL_ENABLED  # 32
 FLAG_LOCKSTEP = 1  #: flags bit 0: the firmware runs in lockstep
 
@@ -203,6 +209,9 @@ def euler_from_quaternion(q: Sequence[float]) -> tuple[float, float, float]:
 __all__ = [
     "ARM_FORCE_MAGIC",
     "CONTROL_INDEX",
+    "SYSID_AXIS_INDEX",
+    "SYSID_FREQ_INDEX",
+    "SYSID_SIGNAL_INDEX",
     "CONTROL_MAX",
     "CONTROL_MIN",
     "FIRMWARE_COMPID",

@@ -160,7 +160,9 @@ def test_sweep_flown_by_the_firmware_is_logged_in_hil_actuator_controls(tmp_path
     f = tmp_path / "p.json"
     f.write_text(json.dumps(pi_doc(0.5, 0.0, axis="pitch", aw=False)))
     log = tmp_path / "fw.log"
-    with FirmwareProcess(["--coeffs", str(f), "--lockstep", "--mode", "rate", "--log", str(log)]) as fw:
+    binlog = tmp_path / "flight.bin"
+    args = ["--coeffs", str(f), "--lockstep", "--mode", "rate", "--log", str(log), "--dataflash", str(binlog)]
+    with FirmwareProcess(args) as fw:
         sim = Peer(fw.hil, sysid=contract.SIM_SYSID, compid=contract.SIM_COMPID)
         gcs = Peer(fw.gcs)
         gcs.send(gcs.mav.heartbeat_encode(mavlink.MAV_TYPE_GCS, mavlink.MAV_AUTOPILOT_INVALID, 0, 0, 0, 3))
@@ -202,3 +204,15 @@ def test_sweep_flown_by_the_firmware_is_logged_in_hil_actuator_controls(tmp_path
         gcs.command(mavlink.MAV_CMD_COMPONENT_ARM_DISARM, 0)
     text = log.read_text()
     assert "sysid_start axis=8" in text and "sysid_stop reason=finished" in text
+    # the DataFlash log has ArduCopter's SIDS once and one SIDD per cycle of the sweep
+    from pymavlink import DFReader
+
+    df = DFReader.DFReader_binary(str(binlog))
+    sids, sidd = [], []
+    while (m := df.recv_match(type=["SIDS", "SIDD"])) is not None:
+        (sids if m.get_type() == "SIDS" else sidd).append(m)
+    assert len(sids) == 1 and (sids[0].Ax, sids[0].Mag, sids[0].FSt, sids[0].TR) == (8, 10.0, 2.0, 1.5)
+    assert sids[0].TC == pytest.approx(1.0)
+    assert len(sidd) == on.sum()
+    targ = np.array([m.Targ for m in sidd])
+    np.testing.assert_allclose(np.radians(targ), rows[on, 2], atol=1e-6)

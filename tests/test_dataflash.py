@@ -18,6 +18,7 @@ from firmware_model import dataflash as df
 from firmware_model.flightlog import FlightLog
 from firmware_model.link import contract
 from firmware_model.link.mavio import Encoder
+from firmware_model.params import default_specs
 from firmware_model.runtime import Config, Firmware
 from firmware_model.testing import pi_doc
 
@@ -147,6 +148,9 @@ def test_firmware_flight_log_in_process(tmp_path):
         assert dumped[name] == counts[name], name
 
 
+_TWO = {"pitch": 1.0, "roll": 1.0}
+
+
 @pytest.mark.slow
 def test_python_m_firmware_model_dataflash(tmp_path):
     """``python -m firmware_model --dataflash FILE`` alone (real time, no plant: disarmed cycles):
@@ -164,9 +168,11 @@ def test_python_m_firmware_model_dataflash(tmp_path):
     assert p.returncode == 0, p.stderr
     assert out.exists() and not (tmp_path / "fw.bin.tmp").exists()
     cycles = json.loads(stats.read_text())["cycles"]
+    # one PARM per parameter of the table (the pitch file alone: CTRL_ROLL still listed)
+    n_params = len(default_specs(gains=_TWO, rate_limits=_TWO, n_ctrl={"pitch": 1}, mode=1))
     code, dumped, err = _mavlogdump_counts(out)
     assert code == 0, err
-    assert dumped["RATE"] == dumped["PIDP"] == cycles > 50 and dumped["PARM"] == 18
+    assert dumped["RATE"] == dumped["PIDP"] == cycles > 50 and dumped["PARM"] == n_params
     bad = subprocess.run(
         [sys.executable, "-m", "firmware_model", "--coeffs", str(c), "--hil", "127.0.0.1:0", "--gcs", "127.0.0.1:0"]
         + ["--duration", "0.1", "--dataflash", str(tmp_path / "no" / "such" / "dir.bin")],

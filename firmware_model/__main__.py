@@ -13,6 +13,7 @@ from .control.chain import MODE_ATTITUDE, MODE_RATE
 from .control.setpoint import SCENARIOS
 from .link import contract
 from .link.can_options import STATUS_TIMEOUT_S, add_cli_arguments, config_from_args, wants_can_options
+from .rtsched import DEFAULT_PRIORITY
 
 EXAMPLES = """\
 examples:
@@ -130,6 +131,14 @@ def build_parser(can_options: bool = True) -> argparse.ArgumentParser:
         help="with --signing-key: still accept unsigned HEARTBEAT, PARAM_REQUEST_LIST/READ and FTP on the GCS "
         "link (read-only; commands, PARAM_SET and setpoints always need a signature)",
     )
+    p.add_argument(
+        "--rt-priority",
+        type=int,
+        default=None,
+        metavar="N",
+        help="real time: run the loop under SCHED_FIFO at priority N (1..99; default 10, guarded by "
+        "RLIMIT_RTTIME; 0: normal scheduling); refused by the system -> normal scheduling, logged",
+    )
     p.add_argument("--params", default=None, metavar="FILE", help="parameter file (JSON) to load and store")
     p.add_argument("--mode", choices=("rate", "attitude"), default="attitude", help="initial FLT_MODE")
     p.add_argument("--scenario", choices=SCENARIOS, default="hold", help="built-in setpoint")
@@ -180,6 +189,9 @@ def main(argv: Sequence[str] | None = None) -> int:
         print(f"firmware_model: error: {e}", file=sys.stderr)
         return EXIT_USAGE
     key = None
+    if args.rt_priority is not None and not 0 <= args.rt_priority <= 99:
+        print(f"firmware_model: error: --rt-priority must be 0..99, got {args.rt_priority}", file=sys.stderr)
+        return EXIT_USAGE
     if args.allow_unsigned_readonly and args.signing_key is None:
         print("firmware_model: error: --allow-unsigned-readonly needs --signing-key FILE", file=sys.stderr)
         return EXIT_USAGE
@@ -232,6 +244,7 @@ def main(argv: Sequence[str] | None = None) -> int:
         allow_unsigned_readonly=args.allow_unsigned_readonly,
         hil_peer=args.hil_peer,
         dataflash=args.dataflash,
+        rt_priority=DEFAULT_PRIORITY if args.rt_priority is None else args.rt_priority,
     )
     fw: Firmware | None = None
     stop_early: list[int] = []

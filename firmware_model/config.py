@@ -12,6 +12,7 @@ from .control.chain import MODE_ATTITUDE
 from .interfaces import Addr
 from .link import contract
 from .link.can_options import STATUS_TIMEOUT_S, BusConfig
+from .rtsched import DEFAULT_PRIORITY
 
 
 @dataclass
@@ -45,3 +46,5 @@ class Config:
     hil_peer: Addr | None = None
     #: ArduPilot DataFlash log file (``.bin``, firmware_model/dataflash.py); None: no log
     dataflash: str | None = None
+    #: real time: SCHED_FIFO priority of the loop (firmware_model/rtsched.py); 0: normal scheduling
+    rt_priority: int = DEFAULT_PRIORITY

@@ -46,6 +46,7 @@ from .link import contract, fastpath, signing
 from .link.can_options import BusConfig
 from .link.mavio import Decoder
 from .params import ParamTable
+from .rtsched import RealtimeScheduling, phase_step
 from .state import SensorState
 from .stats import LoopCounters, comm_counts, lockstep_due, next_deadline, run_report
 
@@ -132,6 +133,9 @@ class Firmware:
         #: HIL_SENSOR (the handshake); datagrams from any other address are dropped and counted
         self.hil_peer: Addr | None = cfg.hil_peer
         self.pending: tuple[int, bool, float] | None = None  # lockstep: (time_usec, valid, wall_rx)
+        self.sensor_rx = -math.inf  #: real time: arrival of the newest HIL_SENSOR [s, monotonic]
+        self.sched = RealtimeScheduling()  #: real time: SCHED_FIFO (cfg.rt_priority) and its guard
+        self.phase_locked = False  #: real time: the deadline grid follows the sensor samples
         self.due_us = math.nan
         self._ctl_buf = [0.0] * 16
         self.can: CanLink | None = None  #: the CAN actuator bus when cfg.can_bus is set (opened in open())
@@ -404,6 +408,7 @@ class Firmware:
             c.rejected_sensors += 1
         s.sensor_time_us = time_usec
         if not self.cfg.lockstep:
+            self.sensor_rx = time.monotonic()
             return
         if self.can is not None:  # servo Status in, judged on simulation time
             self._can_poll(time_usec * 1e-6)
@@ -550,8 +555,14 @@ class Firmware:
         period = self.period
         clock = time.monotonic
         c = self.counters
+        sched = self.sched
+        if sched.enter(self.cfg.rt_priority):
+            self.log("realtime_scheduling", policy="fifo", priority=sched.priority)
+        elif sched.state == "refused":
+            self.log("realtime_scheduling", policy="other", reason=json.dumps(sched.reason))
         t0 = clock()
         deadline = t0 + period
+        dropped = 0
         while self.stop_reason is None:
             while True:
                 now = clock()
@@ -569,12 +580,19 @@ class Firmware:
             self.housekeeping()
             deadline, missed = next_deadline(deadline, clock(), period)
             c.overruns += missed
+            if start - self.sensor_rx < 2.0 * period:  # a live sample clock: follow its phase
+                deadline += phase_step(deadline, self.sensor_rx, period)
+                self.phase_locked = True
+            if sched.dropped != dropped:
+                dropped = sched.dropped
+                self.log("realtime_scheduling", policy="other", reason=json.dumps(sched.reason))
+        sched.leave()
 
     # ------------------------------------------------------------------ final statistics
     def stats(self) -> dict[str, Any]:
         """The run report (:func:`firmware_model.stats.run_report`)."""
         cm = self.commander
-        return run_report(
+        report = run_report(
             lockstep=self.cfg.lockstep,
             rate_hz=self.rate_hz,
             wall_s=time.monotonic() - self.wall0,
@@ -596,6 +614,9 @@ class Firmware:
             gcs=self.gcs.report(),
             hil_peer=self.hil_peer,
         )
+        if not self.cfg.lockstep:
+            report["scheduling"] = {**self.sched.report(), "phase_locked": self.phase_locked}
+        return report
 
     def write_stats(self, path: str) -> None:
         """Write :meth:`stats` as JSON, atomically (temporary name, then rename)."""

@@ -46,8 +46,9 @@ from firmware_model.coeffs import dump, finalize, validate  # noqa: E402
 from firmware_model.control.chain import MODE_ATTITUDE, SIGNALS, AxisController, ControlChain  # noqa: E402
 from firmware_model.link import contract  # noqa: E402
 from firmware_model.link.mavio import Encoder  # noqa: E402
+from firmware_model.rtsched import DEFAULT_PRIORITY, RealtimeScheduling  # noqa: E402
 from firmware_model.runtime import Config, Firmware  # noqa: E402
-from firmware_model.stats import PeriodStats, next_deadline  # noqa: E402
+from firmware_model.stats import PeriodStats, RingStats, next_deadline  # noqa: E402
 from firmware_model.testing import random_stable_doc  # noqa: E402
 
 
@@ -87,12 +88,16 @@ def bench_step(orders=(2, 4, 22), number=20000):
     return rows, {"chain_two_axes_order22_us": chain_us, "baseline_dot_us": base, "ratio": chain_us / base}
 
 
-def bare_loop_jitter(rate_hz, seconds):
-    """Baseline: the same deadline scheduling (select wait) with no work."""
+def bare_loop_jitter(rate_hz, seconds, priority=0):
+    """Baseline: the same deadline scheduling (select wait) with no work; ``priority`` > 0: under
+    SCHED_FIFO as the firmware's loop asks for it (firmware_model/rtsched.py)."""
     period = 1.0 / rate_hz
     s = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
     s.bind((contract.HOST, 0))
     ps = PeriodStats(period * 1e6)
+    lat = RingStats(1 << 16)
+    sched = RealtimeScheduling()
+    sched.enter(priority)
     overruns = 0
     t0 = time.monotonic()
     deadline = t0 + period
@@ -103,20 +108,27 @@ def bare_loop_jitter(rate_hz, seconds):
             if now >= deadline:
                 break
             select.select([s], [], [], deadline - now)
-        ps.tick(time.monotonic() * 1e6)
+        start = time.monotonic()
+        ps.tick(start * 1e6)
+        lat.add((start - deadline) * 1e6)
         cycles += 1
         deadline, missed = next_deadline(deadline, time.monotonic(), period)
         overruns += missed
+    sched.leave()
     s.close()
     return {
         "cycles": cycles,
         "overruns": overruns,
+        "scheduling": sched.report()["state"] if priority else "other",
         **{f"jitter_{k}_us": v for k, v in ps.jitter.summary().items() if k != "samples"},
+        **{f"wake_{k}_us": v for k, v in lat.summary().items() if k != "samples"},
     }
 
 
-def firmware_jitter(rate_hz, seconds, tmp):
-    """The firmware's real-time loop in this process, armed, fed HIL_SENSOR at the loop rate."""
+def firmware_jitter(rate_hz, seconds, tmp, priority=0):
+    """The firmware's real-time loop in this process, armed, fed HIL_SENSOR at the loop rate by a
+    child process (at the same ``priority``: the plant of a real-time SITL flight asks for it too),
+    one ground station receiving the default telemetry streams."""
     docs = []
     for axis, seed in (("pitch", 1), ("roll", 2)):
         p = Path(tmp) / f"{axis}_{rate_hz:g}.json"
@@ -130,6 +142,7 @@ def firmware_jitter(rate_hz, seconds, tmp):
         gcs=(contract.HOST, 0),
         auto_arm=True,
         duration_s=seconds,
+        rt_priority=priority,
     )
     fw = Firmware(cfg, log=lines.append)
     fw.open()
@@ -139,7 +152,7 @@ def firmware_jitter(rate_hz, seconds, tmp):
     gcs.sendto(enc_g.pack(enc_g.mav.heartbeat_encode(6, 8, 0, 0, 0, 3)), fw.gcs_address)  # telemetry on
     # the plant: a child process sending HIL_SENSOR at the loop rate (no GIL sharing with the loop)
     feeder = subprocess.Popen(
-        [sys.executable, "-c", FEEDER, str(fw.hil_address[1]), repr(rate_hz)],
+        [sys.executable, "-c", FEEDER, str(fw.hil_address[1]), repr(rate_hz), str(priority)],
         stdout=subprocess.PIPE,
         text=True,
         cwd=str(Path(__file__).resolve().parents[1]),
@@ -159,7 +172,10 @@ def firmware_jitter(rate_hz, seconds, tmp):
         "cycles": st["cycles"],
         "overruns": st["overruns"],
         "armed": st["armed"],
+        "scheduling": st["scheduling"]["state"] if priority else "other",
+        "phase_locked": st["scheduling"]["phase_locked"],
         **{f"jitter_{k}_us": v for k, v in st["jitter_us"].items() if k != "samples"},
+        **{f"wake_{k}_us": v for k, v in st["latency_us"].items() if k != "samples"},
         "step_p50_us": st["step_us"]["p50"],
     }
 
@@ -168,7 +184,9 @@ FEEDER = """
 import sys, time, socket
 from firmware_model.link import contract
 from firmware_model.link.mavio import Encoder
+from firmware_model.rtsched import RealtimeScheduling
 port, rate = int(sys.argv[1]), float(sys.argv[2])
+RealtimeScheduling().enter(int(sys.argv[3]))
 enc = Encoder(contract.SIM_SYSID, contract.SIM_COMPID)
 s = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
 print("GO", flush=True)
@@ -301,6 +319,38 @@ def lockstep_throughput(n, tmp):
     }
 
 
+HOG = "while True: pass"
+
+
+def deadline_section(seconds, priority, rate_hz=400.0, rounds=1):
+    """The real-time loop against a bare select loop in the same run, alternated, 3 conditions:
+    normal scheduling, SCHED_FIFO at ``priority`` (both loops alike), and SCHED_FIFO with a
+    CPU-bound process beside them (``loaded``)."""
+    out = {}
+    with tempfile.TemporaryDirectory() as tmp:
+        for name, prio, hog in (("normal", 0, False), ("fifo", priority, False), ("fifo_loaded", priority, True)):
+            rows = []
+            for _ in range(rounds):
+                h = subprocess.Popen([sys.executable, "-c", HOG]) if hog else None
+                try:
+                    base = bare_loop_jitter(rate_hz, seconds, prio)
+                    fwj = firmware_jitter(rate_hz, seconds, tmp, prio)
+                finally:
+                    if h is not None:
+                        h.kill()
+                        h.wait(5)
+                rows.append(
+                    {
+                        "firmware": fwj,
+                        "bare_loop": base,
+                        "ratio_wake_p99": fwj["wake_p99_us"] / max(base["wake_p99_us"], 1e-9),
+                        "ratio_jitter_p99": fwj["jitter_p99_us"] / max(base["jitter_p99_us"], 1e-9),
+                    }
+                )
+            out[name] = rows
+    return out
+
+
 def main(argv=None):
     ap = argparse.ArgumentParser(description=__doc__.split("\n")[0])
     ap.add_argument("--seconds", type=float, default=3.0, help="duration of each jitter run [s]")
@@ -309,7 +359,31 @@ def main(argv=None):
     ap.add_argument("--hot-path-only", action="store_true", help="only the in-process lockstep hot path")
     ap.add_argument("--cycles", type=int, default=4000, help="hot-path cycles per timed repeat")
     ap.add_argument("--signed", action="store_true", help="hot path with a MAVLink 2 signing key")
+    ap.add_argument(
+        "--deadline-only",
+        action="store_true",
+        help="only the 400 Hz real-time loop vs a bare select loop: normal scheduling, SCHED_FIFO, SCHED_FIFO loaded",
+    )
+    ap.add_argument("--priority", type=int, default=DEFAULT_PRIORITY, help="SCHED_FIFO priority (--deadline-only)")
+    ap.add_argument("--rounds", type=int, default=1, help="alternated rounds per condition (--deadline-only)")
     args = ap.parse_args(argv)
+    if args.deadline_only:
+        res = deadline_section(args.seconds, args.priority, rounds=args.rounds)
+        if args.json:
+            print(json.dumps({"deadline": res, "seconds": args.seconds}, indent=1))
+            return 0
+        print(f"400 Hz real-time loop vs bare select loop, {args.seconds:g} s each (µs)")
+        print(f"{'condition':>12} {'loop':>9} {'sched':>6} {'cycles':>7} {'overruns':>8} {'wake p99':>9} {'jit p99':>8}")
+        for cond, rows in res.items():
+            for r in rows:
+                for name in ("firmware", "bare_loop"):
+                    x = r[name]
+                    print(
+                        f"{cond:>12} {name:>9} {x['scheduling']:>6} {x['cycles']:7d} {x['overruns']:8d} "
+                        f"{x['wake_p99_us']:9.1f} {x['jitter_p99_us']:8.1f}"
+                    )
+                print(f"{'':>12} ratio p99 wake {r['ratio_wake_p99']:.2f}, period jitter {r['ratio_jitter_p99']:.2f}")
+        return 0
     if args.hot_path_only:
         with tempfile.TemporaryDirectory() as tmp:
             hp = hot_path(args.cycles, tmp, signed=args.signed)

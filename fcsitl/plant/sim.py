@@ -31,6 +31,7 @@ from dataclasses import dataclass, field
 from firmware_model.link import contract, fastpath, signing
 from firmware_model.link import dronecan_codec as dc
 from firmware_model.link.contract import mavlink
+from firmware_model.rtsched import DEFAULT_PRIORITY, RealtimeScheduling
 
 from . import mavfast as mf
 from . import protocol
@@ -60,6 +61,8 @@ class LinkConfig:
     dead_time_s: float = 2.0  #: ... or this much wall time without any answer, whichever comes first
     connect_timeout_s: float = 10.0  #: wait this long for the very first answer
     wait_arm_s: float = 0.0  #: > 0: hold at t = 0 until the firmware reports armed (at most this long)
+    #: real time: SCHED_FIFO priority of the plant's loop (firmware_model/rtsched.py); 0: normal
+    rt_priority: int = DEFAULT_PRIORITY
     bundle: bool = False  #: send a cycle's frames in one datagram
     progress: bool = False  #: progress lines on stderr
     firmware_gcs: tuple[str, int] | None = None  #: the firmware's GCS address (setpoints, arm polling)
@@ -648,12 +651,22 @@ class Simulator:
         st.cpu_s = time.process_time() - cpu0
 
     def _run_realtime(self) -> int:
+        sched = RealtimeScheduling()
+        sched.enter(self.cfg.rt_priority)
+        try:
+            return self._fly_realtime()
+        finally:
+            sched.leave()
+            self.stats.extra["scheduling"] = sched.report()
+
+    def _fly_realtime(self) -> int:
         core, cfg, st = self.core, self.cfg, self.stats
         dt = 1.0 / core.rate_hz
         sock = self.sock
         sock.setblocking(False)
         u_roll, u_pitch = core.u
         armed = False
+        armed_once = False  #: the flight has been flown armed (a disarmed cycle after it is counted)
         fresh = False
         last_rx = None
         if cfg.wait_arm_s > 0:
@@ -676,6 +689,7 @@ class Simulator:
                 select.select((sock,), (), (), dt)
                 ans = self._drain()
                 if ans is not None and ans[3] & contract.MODE_ARMED:
+                    armed = armed_once = True
                     break
             st.arm_wait_s = time.perf_counter() - t_arm
         t_start = time.perf_counter()
@@ -718,6 +732,10 @@ class Simulator:
                 st.answered += 1
             else:
                 st.stepped_on += 1
+            if armed:  # as in lockstep: every cycle flown disarmed after the flight was flown armed
+                armed_once = True
+            elif armed_once:
+                st.disarmed_in_flight += 1
             if self.servo is not None:  # the newest ArrayCommand (held when none is fresh)
                 u = self.servo.node.poll_latest()
                 u_roll, u_pitch = u[self.servo.ids[0]], u[self.servo.ids[1]]

@@ -373,7 +373,9 @@ def main(argv=None):
             print(json.dumps({"deadline": res, "seconds": args.seconds}, indent=1))
             return 0
         print(f"400 Hz real-time loop vs bare select loop, {args.seconds:g} s each (µs)")
-        print(f"{'condition':>12} {'loop':>9} {'sched':>6} {'cycles':>7} {'overruns':>8} {'wake p99':>9} {'jit p99':>8}")
+        print(
+            f"{'condition':>12} {'loop':>9} {'sched':>6} {'cycles':>7} {'overruns':>8} {'wake p99':>9} {'jit p99':>8}"
+        )
         for cond, rows in res.items():
             for r in rows:
                 for name in ("firmware", "bare_loop"):

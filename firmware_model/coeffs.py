@@ -85,6 +85,23 @@ KNOWN_INPUTS = {
 }
 
 
+#: The controller forms a coefficient file may hold, by their inputs in order (the one definition;
+#: docs/coefficient-file.md, "Controller forms"). Every consumer asks :func:`form_of` and refuses
+#: a form it cannot take with :func:`require_form` (one line naming the ``inputs`` key).
+#:
+#: * ``rate_error``: the one-input (1-DOF) rate controller, ``u = K (r − y)``;
+#: * ``two_dof``: the two-input (2-DOF) rate controller, ``u = K_r r + K_y y`` with inputs
+#:   ``[rate_cmd, rate]`` (reference and measurement, each with its own sign: the 1-DOF ``K``
+#:   is the 2-DOF ``[K, −K]``);
+#: * ``di``: dynamic inversion, inputs ``[attitude_cmd, attitude, rate]`` (its own outer loop).
+FORMS: dict[str, tuple[str, ...]] = {
+    "rate_error": ("rate_error",),
+    "two_dof": ("rate_cmd", "rate"),
+    "di": ("attitude_cmd", "attitude", "rate"),
+}
+#: the rate-controller forms (the firmware's outer attitude loop drives them)
+RATE_FORMS = ("rate_error", "two_dof")
+
 #: a coefficient document: the parsed JSON object
 Doc: TypeAlias = dict[str, Any]
 
@@ -171,6 +188,11 @@ class Coefficients:
         return [i["name"] for i in self.doc["inputs"]]
 
     @property
+    def form(self) -> str | None:
+        """The controller form (a key of :data:`FORMS`), or None for another input layout."""
+        return form_of(self.input_names)
+
+    @property
     def sample_rate_hz(self) -> float:
         return float(self.doc["sample_rate_hz"])
 
@@ -182,6 +204,44 @@ class Coefficients:
     @property
     def sha256(self) -> str:
         return cast(str, self.doc["sha256"])
+
+
+def form_of(input_names: list[str] | tuple[str, ...]) -> str | None:
+    """The form (a key of :data:`FORMS`) whose inputs are exactly ``input_names``, else None."""
+    names = tuple(input_names)
+    for form, inputs in FORMS.items():
+        if names == inputs:
+            return form
+    return None
+
+
+def require_form(c: Coefficients, allowed: tuple[str, ...] | list[str], consumer: str) -> str:
+    """The form of ``c`` when ``consumer`` takes it; else one line naming the file and ``inputs``.
+
+    Parameters
+    ----------
+    c : Coefficients
+        A validated file.
+    allowed : sequence of str
+        The forms (keys of :data:`FORMS`) the consumer takes.
+    consumer : str
+        What refuses, for the message (``"--realization sos"``, ``"the analysis"``).
+
+    Raises
+    ------
+    CoefficientFileError
+        ``"<file>: 'inputs' ['rate_cmd', 'rate'] (the two_dof form) cannot be taken by <consumer>:
+        it takes the rate_error form ['rate_error']"``.
+    """
+    form = c.form
+    if form in allowed:
+        assert form is not None
+        return form
+    what = f"the {form} form" if form else "no known form"
+    takes = " or ".join(f"the {f} form {list(FORMS[f])}" for f in allowed)
+    raise CoefficientFileError(
+        f"{c.source}: 'inputs' {c.input_names} ({what}) cannot be taken by {consumer}: it takes {takes}"
+    )
 
 
 def _is_number(v: object) -> bool:

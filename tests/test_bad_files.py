@@ -366,8 +366,9 @@ def _two_inputs(d: dict) -> None:
 
 
 ANALYZE_ONLY = {
+    # [rate_cmd, rate] is the two_dof form (issue 20), analysed; a layout of no known form is not
     "two_input_rate_controller": (
-        coeff_text(lambda d: (d.update(inputs=[{"name": "rate_cmd"}, {"name": "rate"}]), _two_inputs(d))),
+        coeff_text(lambda d: (d.update(inputs=[{"name": "rate_error"}, {"name": "rate"}]), _two_inputs(d))),
         "inputs",
     ),
     "airframe_source_dev_zero": (

@@ -123,7 +123,8 @@ def _airframe(p: Path, old: str, new: str) -> Path:
 
 
 def _two_inputs(d: dict) -> None:
-    d["inputs"] = [{"name": "rate_cmd", "unit": "rad/s"}, {"name": "rate", "unit": "rad/s"}]
+    # a two-input layout of no known form ([rate_cmd, rate] is the two_dof form, which analyze takes)
+    d["inputs"] = [{"name": "rate_error", "unit": "rad/s"}, {"name": "rate", "unit": "rad/s"}]
     d["discrete"].update(B=[[0.0025, -0.0025]], D=[[0.5, -0.5]])
     d["continuous"].update(B=[[1.0, -1.0]], D=[[0.5, -0.5]])
 
@@ -174,7 +175,7 @@ CASES: dict[str, tuple[str, Callable[[Path], Path], list[str], float]] = {
         60,
     ),
     "two_input": (
-        "a two-input controller given to analyze",
+        "a two-input controller of no known form given to analyze",
         lambda t: _write(t / "c.json", _doc(_two_inputs)),
         ["-m", "fcsitl", "analyze", "{f}", "--plots", "{o}", "--no-robust"],
         120,

@@ -20,7 +20,7 @@ from ..airframe import Axis
 from ..models.di import di_closed_loop, with_desired_rate
 from ..models.generalized import IN_D, OUT_EP, OUT_EU, close_loop, generalized_plant
 from ..models.uncertain import nominal_plant, plant_from_percent
-from .loops import is_stable, rate_loop
+from .loops import feedback_part, is_stable, rate_loop
 from .metrics import disturbance_metrics, iae, step_metrics
 from .mu import FrequencyResponder
 from .timeresp import step_responses
@@ -34,7 +34,7 @@ DISTURBANCE = 0.1  # thesis: disturbance step of 0.1
 
 def np_peak(axis: Axis, K: ct.StateSpace) -> dict:
     """Nominal performance ‖[Wp S; Wu K S]‖∞ and where it peaks."""
-    M = close_loop(generalized_plant(axis), K)
+    M = close_loop(generalized_plant(axis), feedback_part(K))
     Np = M[[OUT_EP, OUT_EU], [IN_D]]
     if not is_stable(M):
         return {"peak": float("inf"), "peak_frequency_rad_s": None, "stable": False}

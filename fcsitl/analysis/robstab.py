@@ -185,7 +185,8 @@ def robstab(axis, K: ct.StateSpace, *, P: ct.StateSpace | None = None, omega=Non
     axis : fcsitl.airframe.Axis or str
         The axis (a name loads it from the shipped joker3 airframe).
     K : control.StateSpace
-        Rate controller (1 input: rate error [rad/s]; 1 output: cyclic [normalized]).
+        Rate controller (1 input: rate error [rad/s]; or 2: [rate_cmd, rate], whose feedback
+        part :func:`fcsitl.analysis.loops.feedback_part` is analysed; 1 output: cyclic [normalized]).
     P : control.StateSpace, optional
         Generalized plant (default :func:`fcsitl.models.generalized.generalized_plant`).
     omega : array_like, optional
@@ -200,10 +201,12 @@ def robstab(axis, K: ct.StateSpace, *, P: ct.StateSpace | None = None, omega=Non
     """
     from ..models.generalized import close_loop, generalized_plant
     from ..models.uncertain import perturbed_plant
+    from .loops import feedback_part
 
     axis = resolve_axis(axis)
     P = generalized_plant(axis) if P is None else P
-    M = close_loop(P, ct.ss(K))
+    K = feedback_part(K)  # a 2-DOF [rate_cmd, rate] controller: stability is its feedback part's
+    M = close_loop(P, K)
     res = robstab_M(M[[0, 1, 2], [0, 1, 2]], omega, M=M, rtol=rtol)
     d = np.asarray(res["worst_delta"])
     if np.any(d != 0):

@@ -172,6 +172,10 @@ def robust_analysis(
     if P.ninputs != 5 or P.noutputs != 6:
         raise FcsitlError(f"P must be the 5-input, 6-output generalized plant; got {P.ninputs}x{P.noutputs}")
     K = ct.ss(K)
+    if K.ninputs == 2 and K.noutputs == 1:  # a 2-DOF [rate_cmd, rate] controller: P has no reference input
+        from .loops import feedback_part
+
+        K = feedback_part(K)
     if K.ninputs != 1 or K.noutputs != 1:
         raise FcsitlError(
             f"robust_analysis needs a SISO rate controller (rate error -> cyclic); got {K.ninputs} inputs, "

@@ -63,10 +63,10 @@ def reduce_file(path, order: int, airframe: str | None = None):
     from .analyze import airframe_of, controller_of
 
     c = schema.load(path)
-    if len(c.input_names) != 1:
-        raise FcsitlError(
-            f"{c.source}: reduce works on single-input rate controllers; this one has inputs {c.input_names}"
-        )
+    try:
+        schema.require_form(c, schema.RATE_FORMS, "reduce (rate controllers only)")
+    except schema.CoefficientFileError as e:
+        raise FcsitlError(str(e)) from None
     af = airframe_of(c, airframe)
     axis = af.axis(c.axis)
     K = controller_of(c)
@@ -127,6 +127,7 @@ def run(args) -> int:
             airframe=af,
             rate_hz=c.sample_rate_hz,
             prewarp_rad_s=(c.doc.get("discrete") or {}).get("prewarp_rad_s"),
+            inputs=c.doc["inputs"],
             figures=design,
             design_inputs={"reduced_from": str(args.file), "order": args.order},
         ).doc

@@ -16,6 +16,8 @@ from ..airframe import Airframe, Axis
 from .discretize import Discretized, anti_windup_gain, second_order_sections
 
 RATE_INPUTS = ({"name": "rate_error", "unit": "rad/s"},)
+#: the two-input (2-DOF) rate controller's inputs, :data:`firmware_model.coeffs.FORMS` ``two_dof``
+TWO_DOF_INPUTS = tuple({"name": n, "unit": schema.KNOWN_INPUTS[n]} for n in schema.FORMS["two_dof"])
 
 
 def _mat(M) -> list:
@@ -101,27 +103,65 @@ def build_document(
 def continuous_controller(c: schema.Coefficients) -> ct.StateSpace:
     """The continuous controller of a coefficient file (its ``continuous`` section).
 
-    Only the two loops the analysis knows are accepted: a rate controller (inputs
-    ``[rate_error]``) or a DI controller (method ``di``, inputs ``[attitude_cmd, attitude, rate]``).
+    Only the loops the analysis knows are accepted (:data:`firmware_model.coeffs.FORMS`): a rate
+    controller, one-input (``[rate_error]``) or two-input (``[rate_cmd, rate]``), or a DI
+    controller (method ``di``, inputs ``[attitude_cmd, attitude, rate]``).
 
     Raises
     ------
     FcsitlError
-        When the inputs are neither layout (a two-input controller, say) or the file has no
-        ``continuous`` section.
+        When the inputs are none of these forms, a DI layout under another method (or the
+        reverse), or the file has no ``continuous`` section.
     """
     from ..errors import FcsitlError
-    from ..models.di import DI_INPUTS
 
-    names = c.input_names
-    rate_names = [i["name"] for i in RATE_INPUTS]
-    di = c.method == "di"
-    if names != (list(DI_INPUTS) if di else rate_names):
+    try:
+        form = schema.require_form(c, ("rate_error", "two_dof", "di"), "the analysis")
+    except schema.CoefficientFileError as e:
+        raise FcsitlError(str(e)) from None
+    if (form == "di") != (c.method == "di"):
         raise FcsitlError(
-            f"{c.source}: 'inputs' {names} do not fit a {c.method} controller: the analysis takes a rate "
-            f"controller with inputs {rate_names} or a DI controller (method 'di') with inputs {list(DI_INPUTS)}"
+            f"{c.source}: 'inputs' {c.input_names} do not fit a {c.method} controller: the analysis takes a rate "
+            f"controller with inputs {list(schema.FORMS['rate_error'])} or {list(schema.FORMS['two_dof'])}, or a DI "
+            f"controller (method 'di') with inputs {list(schema.FORMS['di'])}"
         )
     if c.continuous is None:
         raise FcsitlError(f"{c.source}: no 'continuous' section; this file cannot be analyzed in continuous time")
     A, B, C, D = c.continuous
     return ct.ss(A, B, C, D)
+
+
+def as_two_dof(doc: dict) -> dict:
+    """The two-input (``[rate_cmd, rate]``) form of a one-input rate controller's document.
+
+    ``u = K (r − y)`` is ``u = [K, −K] [r; y]``: every ``B`` and ``D`` gets the negated column
+    beside it (discrete and continuous), the anti-windup gain is unchanged (it depends on A, C
+    only), ``sos`` is dropped (a cascade has one input). It flies the same flights as the
+    original (to rounding) and is the reference 2-DOF controller of the tests and of a user
+    checking a 2-DOF consumer.
+
+    Raises
+    ------
+    FcsitlError
+        When ``doc`` is not the one-input ``rate_error`` form.
+    """
+    from ..errors import FcsitlError
+
+    names = [i.get("name") for i in doc.get("inputs", [])]
+    if schema.form_of(names) != "rate_error":
+        raise FcsitlError(f"'inputs' {names}: only a one-input rate_error controller has a [K, -K] two-input form")
+    out = {k: v for k, v in doc.items() if k != "sha256"}
+    out["inputs"] = [dict(i) for i in TWO_DOF_INPUTS]
+    for key in ("discrete", "continuous"):
+        if out.get(key) is None:
+            continue
+        sec = dict(out[key])
+        n = len(sec["A"])
+        B = np.asarray(sec["B"], float).reshape(n, 1)
+        D = np.asarray(sec["D"], float).reshape(1, 1)
+        sec["B"] = _mat(np.hstack([B, -B])) if n else []
+        sec["D"] = _mat(np.hstack([D, -D]))
+        out[key] = sec
+    out["sos"] = None
+    out["design"] = {**dict(out.get("design") or {}), "two_dof_of": doc.get("sha256")}
+    return schema.finalize(out)

@@ -208,8 +208,8 @@ def to_document(
     figures.setdefault("order_synthesized", int(K.nstates))
     disc = discretize(K, rate_hz, prewarp_rad_s=prewarp_rad_s, fast=fast)
     figures["order"] = int(disc.Kc.nstates)
-    if len(inputs) == 1:
-        rho = discrete_loop_radius(nominal_plant(ax), disc.Kd)
+    if len(inputs) in (1, 2):  # rate controllers (2: [rate_cmd, rate], their feedback part)
+        rho = discrete_loop_radius(nominal_plant(ax), disc.Kd if len(inputs) == 1 else _feedback(disc.Kd))
         figures["discrete_loop_spectral_radius"] = rho
         if rho >= 1.0:
             raise DesignError(
@@ -227,6 +227,12 @@ def to_document(
         airframe_text=_safe_text(airframe),
     )
     return DesignOutcome(method=method, axis=ax.name, K=disc.Kc, doc=doc, figures=figures, details=dict(details or {}))
+
+
+def _feedback(Kd: ct.StateSpace) -> ct.StateSpace:
+    from ..analysis.loops import feedback_part
+
+    return feedback_part(Kd)
 
 
 def discrete_loop_radius(G: ct.StateSpace, Kd: ct.StateSpace) -> float:

@@ -141,10 +141,11 @@ def _plant(axis, P):
 
 
 def _check_loop(Kr, axis, P, order):
+    from ..analysis.loops import feedback_part
     from ..models.generalized import close_loop
 
     P = _plant(axis, P)
-    M = close_loop(P, Kr)
+    M = close_loop(P, feedback_part(Kr))
     ev = np.linalg.eigvals(np.asarray(M.A, float)) if M.nstates else np.zeros(0)
     if ev.size and np.max(ev.real) >= 0:
         raise FcsitlError(
@@ -158,7 +159,12 @@ def _step(axis, K, duration=5.0):
     from ..models.uncertain import nominal_plant
 
     G = nominal_plant(axis)
-    T = ct.feedback(ct.series(ct.ss(K), G), 1)
+    if ct.ss(K).ninputs == 2:  # a 2-DOF [rate_cmd, rate] controller: the reference path too
+        from ..analysis.loops import rate_loop
+
+        T = rate_loop(G, K)[0, 0]
+    else:
+        T = ct.feedback(ct.series(ct.ss(K), G), 1)
     t = np.linspace(0.0, duration, 2001)
     r = ct.step_response(T, t)
     return step_metrics(r.time, np.squeeze(r.outputs), 1.0)

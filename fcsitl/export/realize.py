@@ -472,7 +472,8 @@ def sos_realization(A, B, C, D, L, sos_file=None) -> SosRealization:
     A, B, C, D, L = (np.asarray(M, float) for M in (A, B, C, D, L))
     if B.shape[1] != 1:
         raise ExportError(
-            f"--realization sos needs a single-input controller, this one has {B.shape[1]} inputs; use --realization ss"
+            f"'inputs': --realization sos needs a single-input controller, this one has {B.shape[1]} inputs "
+            "(only the rate_error form is a single-input cascade); use --realization ss"
         )
     th = freq_grid(300)
     H = ss_freq(A, B, C, D, th)[:, 0]

@@ -26,7 +26,6 @@ the chunks still running.
 from __future__ import annotations
 
 import hashlib
-import json
 import os
 import shutil
 import signal
@@ -42,10 +41,12 @@ from firmware_model import coeffs as schema
 from firmware_model.axes import AXES
 
 from .. import inputs
-from ..requirements import METRICS, Requirement, evaluate, scenario_windows
+from ..requirements import scenario_windows
+from .files import chunk_path, read_results, write_json, write_parquet
 from .flights import FlightBuilder
 from .params import CampaignError, Param, values_of
 from .spec import CampaignSpec, check_vertices
+from .tasks import Context, fly_chunk, run_chunk
 
 SCHEMA = "fcsitl.campaign"
 SCHEMA_VERSION = 1
@@ -113,103 +114,6 @@ def make_plan(params: list[Param], flights: int, sampling: str, seed: int) -> Pl
 def chunks_of(n: int, size: int) -> list[tuple[int, int]]:
     """[start, stop) of each chunk of ``size`` flights."""
     return [(a, min(n, a + size)) for a in range(0, n, size)]
-
-
-# --------------------------------------------------------------------------- tasks (pure)
-@dataclass
-class Context:
-    """What a worker needs to fly chunks of one controller pair (picklable)."""
-
-    name: str
-    fb: FlightBuilder
-    controllers: dict  #: axis -> firmware_model.coeffs.Coefficients
-    requirements: list[Requirement]
-    rate_hz: float
-
-
-def flight_table(ctx: Context, ids: np.ndarray, V: np.ndarray, seeds: np.ndarray, metrics: dict, rejected=None) -> dict:
-    """Per-flight columns: id, seed, parameters, metrics per axis, requirement values and verdicts,
-    and ``rejected_samples`` (gyro or attitude samples the firmware would refuse: beyond the gyro
-    range, non-finite; such a flight diverged, and its SITL replay goes into the wall-clock
-    link-loss failsafe, so it replays only up to there)."""
-    windows = scenario_windows(ctx.fb.scn)
-    cols: dict[str, np.ndarray] = {"flight": np.asarray(ids, np.int64), "seed": np.asarray(seeds, np.int64)}
-    for j, p in enumerate(ctx.fb.params):
-        cols[p.name] = np.asarray(V[:, j], float)
-    for ax in AXES:
-        for m in METRICS:
-            cols[f"{ax}.{m}"] = np.asarray(metrics[ax][m], float)
-    ev = evaluate(ctx.requirements, metrics, windows)
-    ok = np.ones(len(ids), bool)
-    for name, e in ev.items():
-        cols[f"req.{name}.value"] = np.asarray(e["value"], float)
-        cols[f"req.{name}.axis"] = np.asarray(e["worst_axis"]).astype(str)
-        cols[f"req.{name}.passed"] = np.asarray(e["passed"], bool)
-        ok &= e["passed"]
-    cols["passed"] = ok
-    cols["rejected_samples"] = np.zeros(len(ids), np.int64) if rejected is None else np.asarray(rejected, np.int64)
-    return cols
-
-
-def fly_chunk(ctx: Context, ids, V, seeds, record=()) -> tuple[dict, dict]:
-    """Fly flights ``ids`` (values ``V``, seeds) of one pair: (per-flight columns, records)."""
-    from .sim import fly
-
-    res = fly(ctx.controllers, ctx.fb.batch(V, seeds), ctx.rate_hz, record=record)
-    table = flight_table(ctx, np.asarray(ids), np.asarray(V), np.asarray(seeds), res.metrics, res.rejected_sensors)
-    return table, res.records
-
-
-def run_chunk(ctx: Context, ids, V, seeds) -> dict:
-    """The task a worker runs: one chunk's per-flight columns."""
-    return fly_chunk(ctx, ids, V, seeds)[0]
-
-
-# --------------------------------------------------------------------------- files (shell)
-def _write_parquet(cols: dict, path: Path) -> None:
-    import pyarrow as pa
-    import pyarrow.parquet as pq
-
-    path.parent.mkdir(parents=True, exist_ok=True)
-    tmp = path.with_name(path.name + f".tmp-{os.getpid()}")
-    pq.write_table(pa.table(cols), tmp)
-    os.replace(tmp, path)
-
-
-def _write_json(obj, path: Path) -> None:
-    path.parent.mkdir(parents=True, exist_ok=True)
-    tmp = path.with_name(path.name + f".tmp-{os.getpid()}")
-    tmp.write_text(json.dumps(obj, indent=1, default=_json_default) + "\n")
-    os.replace(tmp, path)
-
-
-def _json_default(o):
-    if isinstance(o, np.integer):
-        return int(o)
-    if isinstance(o, np.floating):
-        return float(o)
-    if isinstance(o, np.ndarray):
-        return o.tolist()
-    if isinstance(o, Path):
-        return str(o)
-    raise TypeError(f"not JSON: {type(o).__name__}")
-
-
-def chunk_path(out: Path, name: str, cid: int) -> Path:
-    return out / "results" / name / f"chunk-{cid:06d}.parquet"
-
-
-def read_results(out: Path, name: str, columns: list[str] | None = None):
-    """The per-flight table of one pair (a pyarrow Table sorted by flight; ``columns``: only those)."""
-    import pyarrow as pa
-    import pyarrow.parquet as pq
-
-    files = sorted((out / "results" / name).glob("chunk-*.parquet"))
-    if not files:
-        return None
-    cols = None if columns is None else list(dict.fromkeys(["flight", *columns]))
-    t = pa.concat_tables([pq.read_table(f, columns=cols) for f in files])
-    return t.sort_by("flight")
 
 
 # --------------------------------------------------------------------------- controllers
@@ -554,7 +458,7 @@ class Campaign:
             "chunk": spec.chunk,
         }
         if not self.resume:
-            _write_json(state, self.out / "campaign.json")
+            write_json(state, self.out / "campaign.json")
             self._write_plan()
 
     def _write_plan(self) -> None:
@@ -609,7 +513,7 @@ class Campaign:
         pause_after = _pause_after_chunks()
         for written, (t, cols) in enumerate(ex.run(self.contexts, tasks), start=1):
             name, cid = t[0], t[1]
-            _write_parquet(cols, chunk_path(self.out, name, cid))
+            write_parquet(cols, chunk_path(self.out, name, cid))
             pr.add(len(t[2]))
             while written == pause_after:  # until a signal: its handler raises KeyboardInterrupt here
                 time.sleep(0.5)  # (a sleep loop, not signal.pause(): a signal just before it is not lost)
@@ -640,7 +544,7 @@ class Campaign:
                 signal.signal(signal.SIGTERM, old)
             ex.close()
         summary["timing"]["total_s"] = time.perf_counter() - t0
-        _write_json(summary, self.out / "summary.json")
+        write_json(summary, self.out / "summary.json")
         return summary
 
 

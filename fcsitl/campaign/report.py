@@ -15,9 +15,10 @@ import numpy as np
 from firmware_model.axes import AXES
 
 from ..requirements import evaluate, scenario_windows
-from .engine import Context, _json_default, _write_json, fly_chunk
+from .files import json_default, write_json
 from .params import values_of
 from .replay import deviation, replay
+from .tasks import Context, fly_chunk
 
 SUMMARY_SCHEMA = "fcsitl.campaign.summary"
 
@@ -297,7 +298,7 @@ def search_pair(camp, ex, ctx: Context, stats: dict) -> dict:
             "method": "scipy.optimize.differential_evolution(vectorized=True), x0 = worst sampled flight",
             "note": note,
         }
-        _write_json(out, camp.out / "search" / ctx.name / f"{r.name}.json")
+        write_json(out, camp.out / "search" / ctx.name / f"{r.name}.json")
         found[r.name] = out
     return found
 
@@ -357,7 +358,7 @@ def mu_crosscheck_pair(camp, ctx: Context) -> dict:
             out[a] = mu_crosscheck(c, camp.af, rate_hz=camp.rate)
         except Exception as e:  # noqa: BLE001 - e.g. a file without its continuous controller
             out[a] = {"error": f"{type(e).__name__}: {e}"}
-    _write_json(out, path)
+    write_json(out, path)
     return out
 
 
@@ -440,7 +441,7 @@ def finish(camp, ex, timing: dict) -> dict:
             summary["figures"] = campaign_figures(camp, tables, summary)
         except Exception as e:  # noqa: BLE001 - figures must never hide the campaign's result
             summary["figures_error"] = f"{type(e).__name__}: {e}"
-    return json.loads(json.dumps(summary, default=_json_default, allow_nan=True), parse_constant=lambda c: None)
+    return json.loads(json.dumps(summary, default=json_default, allow_nan=True), parse_constant=lambda c: None)
 
 
 __all__ = ["clopper_pearson", "finish", "requirement_stats"]

@@ -197,9 +197,24 @@ def test_planned_servo_failsafe_and_rare_stale_answers_are_not_interference():
 
 def test_real_time_stale_answers_count_controls_older_than_four_periods():
     rt = dict(CLEAN_P, mode="realtime", cycles=200, stepped_on=150)  # late by a period or two: jitter
-    assert verdict.interference(PLAN, dict(rt, stale_controls=40), CLEAN_F) == []
-    (f,) = verdict.interference(PLAN, dict(rt, stale_controls=185), CLEAN_F)  # issue 14's 5000-state controller
+    # (issue 24: so many cycles without a fresh answer are a deadline problem of their own, named apart)
+    assert names(verdict.interference(PLAN, dict(rt, stale_controls=40), CLEAN_F)) == ["deadline_misses"]
+    f, _ = verdict.interference(PLAN, dict(rt, stale_controls=185), CLEAN_F)  # issue 14's 5000-state controller
     assert f["name"] == "stale_answers" and f["count"] == 185 and "185 of 200 cycles" in f["detail"]
+
+
+def test_real_time_deadline_misses_above_the_threshold_are_named():
+    """Firmware overruns plus plant cycles stepped on, as a fraction of the real-time flight's
+    cycles: at DEADLINE_MISS_FRACTION_MAX nothing, above it ``deadline_misses``; never in lockstep
+    (a lockstep cycle waits for its answer: stepped-on cycles there are stale answers)."""
+    limit = verdict.DEADLINE_MISS_FRACTION_MAX
+    rt = dict(CLEAN_P, mode="realtime", cycles=24000)
+    at = int(limit * 24000)
+    assert verdict.interference(PLAN, dict(rt, stepped_on=at - 6), dict(CLEAN_F, overruns=6)) == []
+    (f,) = verdict.interference(PLAN, dict(rt, stepped_on=at - 6), dict(CLEAN_F, overruns=7))
+    assert f["name"] == "deadline_misses" and f["count"] == at + 1
+    assert "7 firmware overruns" in f["detail"] and f"{at - 6} plant cycles" in f["detail"]
+    assert verdict.interference(PLAN, dict(CLEAN_P, stepped_on=20), dict(CLEAN_F, overruns=500)) == []
 
 
 def test_exit_codes_are_distinct_and_ordered():

@@ -69,6 +69,12 @@ def register(subparsers) -> None:
     p.add_argument("--out", default=None, metavar="DIR", help="output folder (default: runs/<time>-<scenario>)")
     p.add_argument("--realtime", action="store_true", help="run in real time instead of lockstep")
     p.add_argument(
+        "--no-dataflash",
+        dest="dataflash",
+        action="store_false",
+        help="no flight.bin (the firmware's ArduPilot DataFlash log, written by default)",
+    )
+    p.add_argument(
         "--gcs",
         default=None,
         metavar="udp:HOST:PORT",
@@ -176,6 +182,7 @@ def _run(args, SitlOptions, run_sitl) -> int:
         loss_pct=args.loss,
         out=args.out,
         realtime=args.realtime,
+        dataflash=args.dataflash,
         gcs=args.gcs,
         progress=not args.quiet,
         timeout_ms=args.timeout_ms,

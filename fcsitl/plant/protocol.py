@@ -103,6 +103,7 @@ def plant_can_log(fmt: str) -> str:
 FIRMWARE_STATS = "firmware_stats.json"
 FIRMWARE_LOG = "firmware.log"
 FIRMWARE_STDERR = "firmware.stderr"
+FLIGHT_BIN = "flight.bin"  #: the firmware's ArduPilot DataFlash log (--dataflash)
 
 
 def firmware_can_log(fmt: str) -> str:

@@ -40,6 +40,7 @@ class SitlOptions:
     loss_pct: float = 0.0
     out: str | None = None
     realtime: bool = False
+    dataflash: bool = True  #: the firmware writes flight.bin (ArduPilot DataFlash log, docs/firmware.md)
     gcs: str | None = None  #: forward telemetry to this ground station (firmware --gcs-peer)
     progress: bool = True
     #: the plant's lockstep answer time-out [ms]: a number is fixed; None adapts it to the

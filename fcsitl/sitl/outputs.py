@@ -91,6 +91,7 @@ def run_files(out: Path, can_log_format: str) -> dict[str, str]:
             ("plant_stats", protocol.PLANT_STATS),
             ("firmware_stats", protocol.FIRMWARE_STATS),
             ("firmware_log", protocol.FIRMWARE_LOG),
+            ("dataflash", protocol.FLIGHT_BIN),
         )
         if (out / v).exists()
     }
@@ -111,6 +112,7 @@ def output_names(can_log_format: str) -> tuple[str, ...]:
         protocol.FIRMWARE_STATS,
         protocol.FIRMWARE_LOG,
         protocol.FIRMWARE_STDERR,
+        protocol.FLIGHT_BIN,
         protocol.SUMMARY,
     )
 

@@ -192,6 +192,8 @@ def firmware_argv(
         "--log",
         str(out / protocol.FIRMWARE_LOG),
     ]
+    if opts.dataflash:
+        argv += ["--dataflash", str(out / protocol.FLIGHT_BIN)]
     if gcs_fwd is not None:
         argv += ["--gcs-peer", f"{gcs_fwd[0]}:{gcs_fwd[1]}"]
     if opts.signing_key:

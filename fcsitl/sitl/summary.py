@@ -187,6 +187,9 @@ def run_figures(pstats: dict, fstats: dict, firmware_cpu_s: float | None) -> dic
         "firmware_rejected_sensors": fstats.get("rejected_sensors"),
         "firmware_comm_errors": fstats.get("comm_errors"),
     }
+    if pstats.get("mode") == "realtime":  # what each loop ran under (docs/firmware.md, real-time loop)
+        r["firmware_scheduling"] = (fstats.get("scheduling") or {}).get("state")
+        r["plant_scheduling"] = (pstats.get("scheduling") or {}).get("state")
     cyc = r["cycles"] or 0
     if cyc and pstats.get("cpu_s"):
         r["plant_cpu_us_per_cycle"] = pstats["cpu_s"] / cyc * 1e6

@@ -56,6 +56,10 @@ STALE_FRACTION_MAX = 0.01
 #: fifth of the cycles on a 2-core machine at load 11); more than half means the firmware cannot
 #: keep up (issue 14: a 5000-state controller stale in 185 of 200 cycles) [-]
 STALE_FRACTION_MAX_REALTIME = 0.5
+#: real time: largest fraction of the flight's cycles with a missed deadline (firmware overruns
+#: plus plant cycles stepped on without a fresh answer) before the flight no longer shows what
+#: the loops do on time; a 60 s 400 Hz flight on a 2-core machine at load 14 misses 0.1 % [-]
+DEADLINE_MISS_FRACTION_MAX = 0.01
 
 #: parameters that do not change the flight (GCS telemetry stream rates, set by ground stations)
 STREAM_RATE_PARAMS = frozenset(name for name, _hz in contract.STREAMS.values())
@@ -244,7 +248,7 @@ def interference(plan: RunPlan, pstats: Mapping, fstats: Mapping) -> list[dict]:
     -------
     list of dict
         One entry per kind found: ``name`` (``disarmed``, ``failsafe``, ``foreign_setpoints``,
-        ``params_changed``, ``stale_answers``), ``count`` and a one-line ``detail``.
+        ``params_changed``, ``stale_answers``, ``deadline_misses``), ``count`` and a one-line ``detail``.
     """
     found: list[dict] = []
     n = int(pstats.get("disarmed_in_flight") or 0)
@@ -306,6 +310,18 @@ def interference(plan: RunPlan, pstats: Mapping, fstats: Mapping) -> list[dict]:
                 "detail": f"{stale} of {cycles} cycles {how} (more than {limit:.0%})",
             }
         )
+    if pstats.get("mode") == "realtime" and cycles:
+        missed = int(fstats.get("overruns") or 0) + int(pstats.get("stepped_on") or 0)
+        if missed / cycles > DEADLINE_MISS_FRACTION_MAX:
+            found.append(
+                {
+                    "name": "deadline_misses",
+                    "count": missed,
+                    "detail": f"{missed} deadlines missed in {cycles} real-time cycles ({fstats.get('overruns') or 0} "
+                    f"firmware overruns, {pstats.get('stepped_on') or 0} plant cycles without a fresh answer; "
+                    f"more than {DEADLINE_MISS_FRACTION_MAX:.0%})",
+                }
+            )
     return found
 
 
@@ -330,6 +346,7 @@ __all__ = [
     "EXIT_REQUIREMENT",
     "EXIT_RUN_FAILED",
     "EXIT_USAGE",
+    "DEADLINE_MISS_FRACTION_MAX",
     "STALE_FRACTION_MAX",
     "STALE_FRACTION_MAX_REALTIME",
     "RequirementPlan",

@@ -82,8 +82,12 @@ class Axis:
     u_max: float
     u_rate_limit: float  # [1/s]
     servo_bandwidth: float  # [rad/s]
+    #: the servo bandwidth's uncertain range for µ on the flown plant [rad/s] (default: the value alone)
+    servo_bandwidth_range: tuple[float, float]
     attitude_gain: float  # outer loop for the robust rate loops [1/s]
     rate_cmd_limit: float  # [rad/s]
+    #: the control weight of the flown designs (``weights.wu_flown``; None: ``wu``)
+    wu_flown: Weight | None = None
 
     @property
     def m(self) -> float:
@@ -111,6 +115,12 @@ class Airframe:
     raw: dict = field(default_factory=dict, repr=False, compare=False)
     #: the ``[plant]`` section: rotor model, servo and sensor paths (defaults: today's simulator)
     plant: PlantData = field(default_factory=lambda: PlantData())
+    #: transport delay of the actuator command the flown design model assumes [s]
+    transport_delay_s: float = 0.0
+    #: its uncertain range for µ on the flown plant [s] (default: the value alone)
+    transport_delay_range_s: tuple[float, float] = (0.0, 0.0)
+    #: loop periods between a sample and the command computed from it reaching the servo [-]
+    computation_delay_samples: int = 0
 
     def axis(self, name: str) -> Axis:
         try:
@@ -170,6 +180,19 @@ def _weight(tbl: dict, key: str, where: str, *, integrator_ok: bool = False) -> 
     return Weight(gain, num, den)
 
 
+def _range(tbl: dict, key: str, where: str, value: float, *, positive: bool) -> tuple[float, float]:
+    """The optional ``[lo, hi]`` of ``where.key`` around ``value`` (absent: ``(value, value)``)."""
+    name = f"{where}.{key}"
+    if key not in tbl:
+        return (value, value)
+    lo, hi = inputs.number_list(tbl, key, name, error=AirframeError, length=2)
+    if not lo <= value <= hi or (positive and lo <= 0) or lo < 0:
+        raise AirframeError(
+            f"'{name}' = [{lo:g}, {hi:g}] must satisfy {'0 <' if positive else '0 <='} min <= {value:g} (the nominal value) <= max"
+        )
+    return (lo, hi)
+
+
 def parse_airframe(data: dict, source: str = "<dict>") -> Airframe:
     """Validate a parsed airframe table and build an :class:`Airframe`.
 
@@ -216,6 +239,7 @@ def parse_airframe(data: dict, source: str = "<dict>") -> Airframe:
         u_max = _num(act, "max", f"{w}.actuator")
         if not u_min < u_max:
             raise AirframeError(f"'{w}.actuator.min' ({u_min}) must be below '{w}.actuator.max' ({u_max})")
+        bw = _num(act, "servo_bandwidth_rad_s", f"{w}.actuator", positive=True)
         axes[ax] = Axis(
             name=ax,
             rate=_name(t, "rate", w, "q" if ax == "pitch" else "p"),
@@ -227,6 +251,7 @@ def parse_airframe(data: dict, source: str = "<dict>") -> Airframe:
             **pcts,
             wp=_weight(wts, "wp", f"{w}.weights"),
             wu=_weight(wts, "wu", f"{w}.weights"),
+            wu_flown=_weight(wts, "wu_flown", f"{w}.weights") if "wu_flown" in wts else None,
             w1=_weight(ls, "w1", f"{w}.lsdp", integrator_ok=True),
             w2=_weight(ls, "w2", f"{w}.lsdp", integrator_ok=True),
             di_wn=_num(di, "natural_frequency_rad_s", f"{w}.di", positive=True),
@@ -235,7 +260,8 @@ def parse_airframe(data: dict, source: str = "<dict>") -> Airframe:
             u_min=u_min,
             u_max=u_max,
             u_rate_limit=_num(act, "rate_limit_per_s", f"{w}.actuator", positive=True),
-            servo_bandwidth=_num(act, "servo_bandwidth_rad_s", f"{w}.actuator", positive=True),
+            servo_bandwidth=bw,
+            servo_bandwidth_range=_range(act, "servo_bandwidth_range_rad_s", f"{w}.actuator", bw, positive=True),
             attitude_gain=_num(
                 ol, "attitude_gain_1_s", f"{w}.outer_loop", positive=True, default=DEFAULT_ATTITUDE_GAIN_1_S
             ),
@@ -243,7 +269,21 @@ def parse_airframe(data: dict, source: str = "<dict>") -> Airframe:
                 ol, "rate_limit_rad_s", f"{w}.outer_loop", positive=True, default=DEFAULT_RATE_LIMIT_RAD_S
             ),
         )
+    delay = _num(af, "transport_delay_s", where, nonneg=True, default=0.0, hi=1.0)
     return Airframe(
+        transport_delay_s=delay,
+        transport_delay_range_s=_range(af, "transport_delay_range_s", where, delay, positive=False),
+        computation_delay_samples=int(
+            inputs.integer(
+                af,
+                "computation_delay_samples",
+                f"{where}.computation_delay_samples",
+                error=AirframeError,
+                default=0,
+                lo=0,
+                hi=100,
+            )
+        ),
         name=name,
         description=_name(af, "description", where, ""),
         loop_rate_hz=rate,

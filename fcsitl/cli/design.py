@@ -28,8 +28,19 @@ methods:
          order candidates and a longer polish, 4-8x the time (0.975-0.976 / 0.968-0.969).
          --no-polish: D-K alone (the thorough iterations; stalls at RP µ 1.01 on pitch)
 
+plants (--plant):
+  design the thesis's rate model (default: every thesis number)
+  flown  the plant the firmware drives: rate model × servo (--servo first_order|second_order,
+         from the airframe) × Padé (--pade-order, default 2) of the transport delay
+         (airframe.transport_delay_s), the computation delay and the hold's half period.
+         H∞ and µ weigh the command with the airframe's wu_flown; H∞, LSDP and µ get the
+         two-input form [rate_cmd, rate] with a reference model (--one-dof: off); DI gets an
+         output-disturbance estimator (--no-integral: off). docs/design.md, "The flown plant"
+
 examples:
   fcsitl design --method hinf --axis pitch -o hinf_pitch.json
+  fcsitl design --method hinf --axis pitch --plant flown -o hinf_flown_pitch.json
+  fcsitl design --method di --axis roll --plant flown --no-integral
   fcsitl design --method hinf --axis roll --gamma 1.2 --rate 1000
   fcsitl design --method lsdp --axis pitch --factor 1.05 --json
   fcsitl design --method mu --axis roll -o mu_roll.json
@@ -81,6 +92,38 @@ def register(sub) -> None:
         help="mu: the longer search: 8 D-K iterations with order candidates, then a 25-round polish "
         "on 400 frequencies (4-8x the time; still order 6, judged by the same refined mixed-µ peak)",
     )
+    p.add_argument(
+        "--plant", choices=("design", "flown"), default="design", help="the plant designed on (default: design)"
+    )
+    p.add_argument(
+        "--servo",
+        choices=("first_order", "second_order"),
+        default="first_order",
+        help="flown: the servo model (first_order: axes.*.actuator; second_order: plant.servo.*)",
+    )
+    p.add_argument(
+        "--pade-order", type=int, metavar="N", help="flown: order of the delay's Padé approximant (default 2)"
+    )
+    dof = p.add_mutually_exclusive_group()
+    dof.add_argument(
+        "--two-dof",
+        dest="two_dof",
+        action="store_true",
+        default=None,
+        help="hinf/lsdp/mu: the two-input form (default with --plant flown)",
+    )
+    dof.add_argument(
+        "--one-dof", dest="two_dof", action="store_false", help="hinf/lsdp/mu: the one-input rate_error form"
+    )
+    integ = p.add_mutually_exclusive_group()
+    integ.add_argument(
+        "--integral",
+        dest="integral",
+        action="store_true",
+        default=None,
+        help="di: the output-disturbance estimator (default with --plant flown)",
+    )
+    integ.add_argument("--no-integral", dest="integral", action="store_false", help="di: the thesis's DI, no estimator")
     p.add_argument("-o", "--output", metavar="FILE", help="coefficient file to write (default: METHOD_AXIS.json)")
     p.add_argument("--no-analysis", action="store_true", help="skip the analysis of the designed loop")
     p.add_argument("--json", action="store_true", help="print one JSON object on stdout")
@@ -137,14 +180,27 @@ def run(args) -> int:
             mu_options=mu_options or None,
             mu_thorough=args.thorough,
             progress=design_say,
+            plant=args.plant,
+            servo=args.servo,
+            pade_order=args.pade_order,
+            two_dof=args.two_dof if args.method != "di" else (None if args.two_dof is None else args.two_dof),
+            integral=args.integral,
         )
     path = Path(args.output or f"{args.method}_{args.axis}.json")
     schema.dump(out.doc, path)
     say(f"wrote {path} (order {out.K.nstates}, {out.doc['sample_rate_hz']:g} Hz, sha256 {out.doc['sha256'][:12]})")
     res = None
+    flown_spec = out.details.get("flown_spec")
     if not args.no_analysis:
         with collect_warnings(caught):
-            res = analyze_controller(af.axis(args.axis), out.K, args.method, robust=False, progress=say)
+            if flown_spec is not None and args.method != "di":
+                from ..analysis.flown import analyze_flown
+
+                ax = af.axis(args.axis)
+                say(f"{args.axis}: nominal performance and transients on the flown plant")
+                res = analyze_flown(ax, flown_spec, out.K, wu=out.details.get("wu"))
+            else:
+                res = analyze_controller(af.axis(args.axis), out.K, args.method, robust=False, progress=say)
     summary = (
         json_summary(args.method, args.axis, res, out.figures, str(path))
         if res

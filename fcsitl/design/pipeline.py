@@ -17,12 +17,23 @@ import numpy as np
 import firmware_model.coeffs as schema
 
 from ..airframe import Airframe, airframe_text, load_airframe
+from ..analysis.flown import ERROR_INPUTS as RATE_ERROR
+from ..analysis.flown import TWO_DOF_INPUTS, sampled_loop_radius
 from ..errors import AirframeError, DesignError
+from ..models.flown import (
+    DEFAULT_PADE_ORDER,
+    PLANTS,
+    FlownSpec,
+    actuator_ss,
+    flown_generalized_plant,
+    flown_plant,
+    flown_spec,
+)
 from ..models.generalized import generalized_plant, performance_plant
 from ..models.uncertain import nominal_plant
 from .cache import default_coefficient_files  # noqa: F401  (designed once, then from the cache)
 from .coefffile import RATE_INPUTS, build_document
-from .di import DI_INPUTS, di_controller
+from .di import DEFAULT_ESTIMATOR_TIME_CONSTANT_S, DI_INPUTS, di_controller
 from .discretize import discretize
 from .hinf import mixsyn
 from .lsdp import ncfsyn
@@ -57,6 +68,11 @@ def design(
     mu_options: dict | None = None,
     mu_thorough: bool = False,
     progress: Callable[[str], None] | None = None,
+    plant: str = "design",
+    servo: str = "first_order",
+    pade_order: int | None = None,
+    two_dof: bool | None = None,
+    integral: bool | None = None,
 ) -> DesignOutcome:
     """Design one axis's controller with ``method`` and return its coefficient document.
 
@@ -84,6 +100,17 @@ def design(
     mu_thorough : bool
         µ: the longer D-K search and polish (``--thorough``) instead of the quick profile
         (:func:`fcsitl.design.musyn.design_options`).
+    plant : {"design", "flown"}
+        Synthesize on the thesis's rate model (default) or on the flown plant
+        (:mod:`fcsitl.models.flown`: × servo × Padé of the delays; H∞ and µ with the airframe's
+        ``wu_flown`` when it gives one).
+    servo, pade_order : the flown plant's servo model and Padé order (``plant="flown"`` only).
+    two_dof : bool, optional
+        H∞, LSDP, µ: the two-input controller ``[rate_cmd, rate]`` with a reference model
+        (:mod:`fcsitl.design.twodof`). Default: on with ``plant="flown"``, off otherwise.
+    integral : bool, optional
+        DI: the output-disturbance estimator (integral action). Default: on with
+        ``plant="flown"``, off otherwise (the thesis's DI).
     """
     if method not in METHODS:
         raise DesignError(f"unknown method {method!r}; choose one of {', '.join(METHODS)}")
@@ -94,9 +121,10 @@ def design(
         raise DesignError(
             f"--rate {rate:g} Hz is outside the loop rates [{schema.MIN_RATE_HZ:g}, {schema.MAX_RATE_HZ:g}] Hz"
         )
+    flown = _flown_options(method, af, axis, rate, plant, servo, pade_order, two_dof, integral)
     try:
         return _design(
-            method, ax, af, rate, gamma, factor, prewarp_rad_s, fast, order, mu_options, mu_thorough, progress
+            method, ax, af, rate, gamma, factor, prewarp_rad_s, fast, order, mu_options, mu_thorough, progress, flown
         )
     except np.linalg.LinAlgError as e:  # values that make a Riccati equation or a discretization singular
         raise DesignError(
@@ -105,8 +133,47 @@ def design(
         ) from None
 
 
+@dataclass(frozen=True)
+class FlownOptions:
+    """What ``plant="flown"`` changes (None: the thesis's design plant)."""
+
+    spec: FlownSpec | None
+    two_dof: bool
+    integral: bool
+
+    def as_dict(self) -> dict:
+        return {
+            "plant": "flown" if self.spec else "design",
+            "flown": self.spec.as_dict() if self.spec else None,
+            "two_dof": self.two_dof,
+            "integral": self.integral,
+        }
+
+
+def _flown_options(method, af, axis, rate, plant, servo, pade_order, two_dof, integral) -> FlownOptions:
+    if plant not in PLANTS:
+        raise DesignError(f"--plant {plant!r}: choose one of {', '.join(PLANTS)}")
+    flown = plant == "flown"
+    if not flown and (servo != "first_order" or pade_order is not None):
+        raise DesignError("--servo and --pade-order apply to --plant flown only")
+    if two_dof and method == "di":
+        raise DesignError("--two-dof applies to --method hinf, lsdp and mu (DI has its own reference path)")
+    if two_dof and not flown:
+        raise DesignError("--two-dof needs --plant flown (the reference model is chosen on the flown plant)")
+    if integral is not None and method != "di":
+        raise DesignError("--integral / --no-integral apply to --method di only")
+    spec = (
+        flown_spec(af, axis, servo=servo, pade_order=pade_order or DEFAULT_PADE_ORDER, rate_hz=rate) if flown else None
+    )
+    return FlownOptions(
+        spec=spec,
+        two_dof=bool(flown if two_dof is None else two_dof) and method != "di",
+        integral=bool(flown if integral is None else integral) and method == "di",
+    )
+
+
 def _design(
-    method, ax, af, rate, gamma, factor, prewarp_rad_s, fast, order, mu_options, mu_thorough, progress
+    method, ax, af, rate, gamma, factor, prewarp_rad_s, fast, order, mu_options, mu_thorough, progress, flown
 ) -> DesignOutcome:
     axis = ax.name
     say = progress or (lambda s: None)
@@ -114,8 +181,23 @@ def _design(
     details: dict = {}
     inputs = RATE_INPUTS
     design_inputs = {"method": method, "axis": axis, "rate_hz": rate}
+    spec = flown.spec
+    if spec is not None or flown.two_dof or flown.integral:
+        design_inputs.update(flown.as_dict())
+        if spec is not None:
+            say(
+                f"{axis}: flown plant: {spec.servo} servo {spec.servo_wn_rad_s:g} rad/s, delay "
+                f"{spec.delay_s * 1e3:.3g} ms (Padé order {spec.pade_order})"
+            )
+    wu = ax.wu_flown if spec is not None and ax.wu_flown is not None else ax.wu
+    if spec is not None:
+        details.update(flown_spec=spec, wu=wu)
+
+    def gen_plant():
+        return generalized_plant(ax) if spec is None else flown_generalized_plant(ax, spec, wu=wu)
+
     if method == "hinf":
-        P = performance_plant(generalized_plant(ax))
+        P = performance_plant(gen_plant())
         say(f"{axis}: H∞ mixed sensitivity, γ iteration")
         hinf = mixsyn(
             P, gamma=gamma, progress=lambda t: say(f"  γ = {t.gamma:.5f}  {'pass' if t.passed else 'fail'}  {t.reason}")
@@ -123,18 +205,22 @@ def _design(
         K = hinf.K
         figures.update(gamma=hinf.gamma, gamma_opt=hinf.gamma_opt, hinf_norm=hinf.achieved)
         details["gamma_iterations"] = [t.as_dict() for t in hinf.iterations]
-        design_inputs.update(
-            gamma=gamma, gamma_low=1.0, gamma_high=10.0, tol=1e-3, wp=ax.wp.as_dict(), wu=ax.wu.as_dict()
-        )
+        design_inputs.update(gamma=gamma, gamma_low=1.0, gamma_high=10.0, tol=1e-3, wp=ax.wp.as_dict(), wu=wu.as_dict())
     elif method == "lsdp":
         say(f"{axis}: loop shaping (Glover–McFarlane), factor {factor}")
-        lsdp = ncfsyn(nominal_plant(ax), ax.w1.tf(), ax.w2.tf(), factor=factor)
+        G = nominal_plant(ax) if spec is None else flown_plant(ax, spec)
+        lsdp = ncfsyn(G, ax.w1.tf(), ax.w2.tf(), factor=factor)
         K = lsdp.K
         figures.update(emax=lsdp.emax, gamma_min=lsdp.gamma_min, gamma=lsdp.gamma, factor=factor)
         design_inputs.update(factor=factor, w1=ax.w1.as_dict(), w2=ax.w2.as_dict())
     elif method == "di":
         say(f"{axis}: dynamic inversion")
-        K = di_controller(ax)
+        est = None
+        if flown.integral:
+            est = actuator_ss(spec) if spec is not None else ct.ss([], [], [], [[1.0]])
+            say(f"{axis}: output-disturbance estimator (integral action), τ = {DEFAULT_ESTIMATOR_TIME_CONSTANT_S:g} s")
+            design_inputs["estimator_time_constant_s"] = DEFAULT_ESTIMATOR_TIME_CONSTANT_S
+        K = di_controller(ax, estimator=est)
         inputs = _unit_inputs(DI_INPUTS)
         design_inputs.update(di_wn=ax.di_wn, di_zeta=ax.di_zeta, attitude_gain=ax.di_attitude_gain)
     else:  # mu
@@ -142,7 +228,9 @@ def _design(
             from .musyn import design_options, dk_iteration
         except ImportError:
             raise DesignError("µ-synthesis (D-K iteration) is not available in this build") from None
-        P = generalized_plant(ax)
+        P = gen_plant()
+        if spec is not None:
+            design_inputs["wu"] = wu.as_dict()
         # the µ-K polish is on by default: D-K alone stalls at RP µ 1.010 on pitch (docs/mu.md §8)
         given = dict(mu_options or {})
         opts = design_options(given, thorough=mu_thorough)
@@ -157,6 +245,22 @@ def _design(
         figures.update({k: v for k, v in info.items() if isinstance(v, (int, float, str))})
         details["iterations"] = info.get("iterations", [])
         design_inputs.update(mu_options=opts)
+    if flown.two_dof:
+        from .twodof import choose_reference, reference_model, two_dof
+
+        Kfb = _fast_modes_residualized(K, rate) if spec is not None else K
+        ref = choose_reference(ax, spec, Kfb)
+        say(
+            f"{axis}: two-degree-of-freedom form, reference model wr = {ref.wr_rad_s:.4g} rad/s "
+            f"(step {ref.step_rad_s:g} rad/s: command {ref.peak_command:.3g}, slew {ref.peak_deflection_rate_per_s:.3g}/s)"
+        )
+        K = two_dof(Kfb, reference_model(ref.wr_rad_s))
+        figures["reference_model_rad_s"] = ref.wr_rad_s
+        details["reference"] = ref.as_dict()
+        design_inputs["reference_model"] = {"form": "wr^2/(s+wr)^2", "wr_rad_s": ref.wr_rad_s}
+        inputs = _unit_inputs(TWO_DOF_INPUTS)
+    if spec is not None and fast is None and method != "mu":
+        fast = "residualize"  # the Padé approximant's observer copy lies beyond Nyquist
     return to_document(
         method,
         ax,
@@ -170,7 +274,20 @@ def _design(
         figures=figures,
         details=details,
         design_inputs=design_inputs,
+        spec=spec,
     )
+
+
+def _fast_modes_residualized(K, rate):
+    """``K`` with its modes beyond Nyquist/4 replaced by their DC contribution (as ``--fast
+    residualize`` does at discretization), so the reference model is chosen on the flown law."""
+    from .discretize import split_fast
+
+    K = ct.ss(K)
+    nyq = np.pi * rate
+    if K.nstates and np.max(np.abs(np.linalg.eigvals(K.A))) > nyq:
+        return split_fast(K, nyq / 4)[0]
+    return K
 
 
 def to_document(
@@ -187,6 +304,7 @@ def to_document(
     figures: dict | None = None,
     details: dict | None = None,
     design_inputs: dict | None = None,
+    spec: FlownSpec | None = None,
 ) -> DesignOutcome:
     """A continuous controller of one axis → (optionally reduced) discretized, checked document.
 
@@ -208,7 +326,16 @@ def to_document(
     figures.setdefault("order_synthesized", int(K.nstates))
     disc = discretize(K, rate_hz, prewarp_rad_s=prewarp_rad_s, fast=fast)
     figures["order"] = int(disc.Kc.nstates)
-    if len(inputs) in (1, 2):  # rate controllers (2: [rate_cmd, rate], their feedback part)
+    names = tuple(i["name"] for i in inputs)
+    if spec is not None and names in (RATE_ERROR, TWO_DOF_INPUTS):
+        rho = sampled_loop_radius(disc.Kd, names, ax, spec)
+        figures["discrete_loop_spectral_radius"] = rho
+        if rho >= 1.0:
+            raise DesignError(
+                f"the discretized {method} controller does not stabilize the exactly sampled flown plant at "
+                f"{rate_hz:g} Hz (closed-loop spectral radius {rho:.6f}); raise --pade-order or --rate"
+            )
+    elif len(inputs) in (1, 2):  # rate controllers (2: [rate_cmd, rate], their feedback part)
         rho = discrete_loop_radius(nominal_plant(ax), disc.Kd if len(inputs) == 1 else _feedback(disc.Kd))
         figures["discrete_loop_spectral_radius"] = rho
         if rho >= 1.0:

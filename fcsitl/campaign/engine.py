@@ -533,6 +533,11 @@ class Campaign:
                 f"{self.spec.name}: {len(self.contexts)} controller pair(s) x {self.plan.n} flights "
                 f"({int(self.plan.vertex.sum())} vertices), {len(self.params)} parameters -> {self.out}"
             )
+            from .verdicts import growth_resolution_note
+
+            warning = growth_resolution_note(self.scn)["warning"]
+            if warning:  # once, even with -q: the verdicts it limits are in summary.json
+                print(f"campaign: warning: {warning}", file=self.log, flush=True)
             t_s = time.perf_counter()
             self.sample(ex)
             timing = {"sampling_s": time.perf_counter() - t_s}

@@ -19,6 +19,7 @@ from .files import json_default, write_json
 from .params import values_of
 from .replay import deviation, replay
 from .tasks import Context, fly_chunk
+from .verdicts import growth_resolution_note, stability_summary
 
 SUMMARY_SCHEMA = "fcsitl.campaign.summary"
 
@@ -385,6 +386,7 @@ def finish(camp, ex, timing: dict) -> dict:
             for r in camp.reqs
         ],
         "controllers": {},
+        "stability_detection": growth_resolution_note(camp.scn),
         "timing": dict(timing),
     }
     tables = {}
@@ -403,6 +405,9 @@ def finish(camp, ex, timing: dict) -> dict:
             "pass_ci95": clopper_pearson(k, n),
             "requirements": stats,
         }
+        stab = stability_summary(camp.out, name, camp.params)
+        if stab is not None:
+            entry["stability"] = stab
         if spec.search["enabled"]:
             t = time.perf_counter()
             for rname, ws in search_pair(camp, ex, ctx, stats).items():

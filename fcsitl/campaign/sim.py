@@ -41,6 +41,7 @@ from ..plant import mavfast as mf
 from ..plant.batch import batch_plant
 from ..plant.core import COLUMNS, G, setpoint_frame, time_usec
 from ..requirements import MetricAccumulator, scenario_windows
+from ..stability import LoopSpec, axis_radii, linear_growth_rate
 from .flights import BatchInputs
 
 F32 = np.float32
@@ -132,6 +133,7 @@ def fly(
     record=(),
     block: int = 200,
     anti_windup: bool = True,
+    linear: bool = True,
 ) -> BatchResult:
     """Fly N flights (see the module docstring).
 
@@ -144,14 +146,18 @@ def fly(
     rate_hz : loop rate [Hz].
     record : indices of flights to record in full.
     block : cycles per metric block (memory ``O(block N)``).
+    linear : also the spectral radius of each flight's linearized loop (:mod:`fcsitl.stability`:
+        the metrics ``spectral_radius`` and ``linear_growth_rate_1_s``; NaN without it).
     """
     from threadpoolctl import threadpool_limits
 
     with threadpool_limits(1):  # small matrix products: BLAS threads only cost (docs/campaign.md)
-        return _fly(controllers, inputs, rate_hz, record=record, block=block, anti_windup=anti_windup)
+        return _fly(controllers, inputs, rate_hz, record=record, block=block, anti_windup=anti_windup, linear=linear)
 
 
-def _fly(controllers: dict, inputs: BatchInputs, rate_hz: float, *, record, block: int, anti_windup: bool):
+def _fly(
+    controllers: dict, inputs: BatchInputs, rate_hz: float, *, record, block: int, anti_windup: bool, linear: bool
+):
     scn = inputs.scenario
     N = inputs.n_flights
     n = inputs.sp.shape[0]
@@ -172,7 +178,15 @@ def _fly(controllers: dict, inputs: BatchInputs, rate_hz: float, *, record, bloc
     wins = scenario_windows(scn)
     lim = inputs.plant
     acc = {
-        a: MetricAccumulator(wins[a], scn.duration_s, dt, lim.u_min[:, i], lim.u_max[:, i], N)
+        a: MetricAccumulator(
+            wins[a],
+            scn.duration_s,
+            dt,
+            lim.u_min[:, i],
+            lim.u_max[:, i],
+            N,
+            None if lim.ideal_servo else lim.slew_per_s[:, i],
+        )
         for i, a in enumerate(ARRAY_ORDER)
     }
     rec = [int(i) for i in record]
@@ -194,6 +208,7 @@ def _fly(controllers: dict, inputs: BatchInputs, rate_hz: float, *, record, bloc
     qbuf = np.zeros((B, 4, N))
     rbuf = np.zeros((B, 2, N))
     ubuf = np.zeros((B, 2, N))
+    dbuf = np.zeros((B, 2, N))
     tol = contract.QUAT_NORM_TOL
     needs_att = attitude_mode or chain.needs_attitude
 
@@ -201,7 +216,7 @@ def _fly(controllers: dict, inputs: BatchInputs, rate_hz: float, *, record, bloc
         att_true = np.stack(_plant_attitude(np.moveaxis(qbuf[:j], 1, 0)), axis=1)  # (j, 2, N)
         y = att_true if attitude_mode else rbuf[:j]
         for i, a in enumerate(ARRAY_ORDER):
-            acc[a].update(bt[:j], bsp[:j, i], y[:, i], ubuf[:j, i], rbuf[:j, i], att_true[:, i])
+            acc[a].update(bt[:j], bsp[:j, i], y[:, i], ubuf[:j, i], rbuf[:j, i], att_true[:, i], dbuf[:j, i])
 
     with np.errstate(over="ignore", invalid="ignore"):
         for k in range(n):
@@ -248,6 +263,7 @@ def _fly(controllers: dict, inputs: BatchInputs, rate_hz: float, *, record, bloc
             qbuf[j] = q
             rbuf[j] = r
             ubuf[j] = u32
+            dbuf[j] = plant.deflections()
             bsp[j] = inputs.sp[k]
             bt[j] = t_s[k]
             j += 1
@@ -281,6 +297,11 @@ def _fly(controllers: dict, inputs: BatchInputs, rate_hz: float, *, record, bloc
                     )
             plant.step(u32)
     metrics = {a: acc[a].result() for a in ARRAY_ORDER}
+    if linear:
+        rho = axis_radii(inputs.plant, LoopSpec(controllers, attitude_mode, tuple(chain.gain)), dt)
+        for i, a in enumerate(ARRAY_ORDER):
+            metrics[a]["spectral_radius"] = rho[i]
+            metrics[a]["linear_growth_rate_1_s"] = linear_growth_rate(rho[i], dt)
     return BatchResult(metrics=metrics, records=rows, rejected_sensors=rejected)
 
 

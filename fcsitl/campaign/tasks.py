@@ -46,6 +46,9 @@ def flight_table(ctx: Context, ids: np.ndarray, V: np.ndarray, seeds: np.ndarray
         cols[f"req.{name}.value"] = np.asarray(e["value"], float)
         cols[f"req.{name}.axis"] = np.asarray(e["worst_axis"]).astype(str)
         cols[f"req.{name}.passed"] = np.asarray(e["passed"], bool)
+        if "reason" in e:  # stability: why it fails, and whether the linear loop, the flight or both say so
+            cols[f"req.{name}.reason"] = np.asarray(e["reason"]).astype(str)
+            cols[f"req.{name}.seen_by"] = np.asarray(e["seen_by"]).astype(str)
         ok &= e["passed"]
     cols["passed"] = ok
     cols["rejected_samples"] = np.zeros(len(ids), np.int64) if rejected is None else np.asarray(rejected, np.int64)

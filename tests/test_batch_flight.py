@@ -18,7 +18,7 @@ from fcsitl.campaign.flights import FlightBuilder, check_scenario
 from fcsitl.campaign.params import parse_parameters
 from fcsitl.campaign.scalar import fly_scalar
 from fcsitl.campaign.sim import fly
-from fcsitl.design.pipeline import default_coefficient_files
+from fcsitl.design.cache import default_coefficient_files
 from fcsitl.plant.core import COLUMNS
 from fcsitl.scenario import load_scenario
 from firmware_model import coeffs as schema

@@ -15,7 +15,7 @@ from fcsitl.airframe import load_airframe
 from fcsitl.campaign.flights import FlightBuilder
 from fcsitl.campaign.params import parse_parameters
 from fcsitl.campaign.sim import fly
-from fcsitl.design.pipeline import default_coefficient_files
+from fcsitl.design.cache import default_coefficient_files
 from fcsitl.scenario import load_scenario
 from firmware_model import coeffs as schema
 

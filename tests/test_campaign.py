@@ -16,7 +16,7 @@ from fcsitl.campaign.report import clopper_pearson
 from fcsitl.campaign.search import stability_boundary, worst_case
 from fcsitl.campaign.spec import load_campaign
 from fcsitl.cli.main import main
-from fcsitl.design.pipeline import default_coefficient_files
+from fcsitl.design.cache import default_coefficient_files
 
 #: a 2 s scenario keeps the flights short: a pitch and roll step, an output disturbance step
 SCENARIO = """

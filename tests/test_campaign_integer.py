@@ -10,7 +10,7 @@ from fcsitl.airframe import load_airframe
 from fcsitl.campaign.engine import Campaign
 from fcsitl.campaign.params import CampaignError, parse_parameters, values_of
 from fcsitl.campaign.spec import load_campaign
-from fcsitl.design.pipeline import default_coefficient_files
+from fcsitl.design.cache import default_coefficient_files
 
 KEY = "plant.sensor.latency_samples"
 

@@ -48,7 +48,7 @@ pytestmark = pytest.mark.skipif(bool(multicast_unavailable()), reason="udp_multi
 
 @pytest.fixture(scope="module")
 def coeffs(tmp_path_factory):
-    from fcsitl.design.pipeline import default_coefficient_files
+    from fcsitl.design.cache import default_coefficient_files
 
     files = default_coefficient_files(tmp_path_factory.mktemp("coeffs"))
     return f"{files['pitch']},{files['roll']}"

@@ -31,7 +31,7 @@ def af():
 
 @pytest.fixture(scope="module")
 def files(tmp_path_factory):
-    from fcsitl.design.pipeline import default_coefficient_files
+    from fcsitl.design.cache import default_coefficient_files
 
     d = tmp_path_factory.mktemp("coeffs")
     out = {}

@@ -176,15 +176,15 @@ int main(void)
 @pytest.fixture(scope="module")
 def shipped(tmp_path_factory):
     """The shipped coefficient files, designed once for this module."""
-    pipeline = pytest.importorskip("fcsitl.design.pipeline", reason="fcsitl.design.pipeline not available")
-    return [str(p) for p in pipeline.shipped_coefficient_files(tmp_path_factory.mktemp("coeffs"))]
+    cache = pytest.importorskip("fcsitl.design.cache", reason="fcsitl.design.cache not available")
+    return [str(p) for p in cache.shipped_coefficient_files(tmp_path_factory.mktemp("coeffs"))]
 
 
 @pytest.mark.slow
 @needs_cc
 @pytest.mark.parametrize("double", [False, True])
 def test_every_shipped_controller_exports_compiles_and_passes(double, shipped, tmp_path, capsys):
-    """Every controller fcsitl.design.pipeline.shipped_coefficient_files() returns, through the CLI."""
+    """Every controller fcsitl.design.cache.shipped_coefficient_files() returns, through the CLI."""
     files = shipped
     assert files
     out = tmp_path / "c"

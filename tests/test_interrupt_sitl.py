@@ -61,7 +61,7 @@ def instants():
 
 def sitl_inputs(d: Path) -> tuple[str, Path]:
     """The default H∞ pair (``--coeffs`` value) and the short scenario file, written into ``d``."""
-    from fcsitl.design.pipeline import default_coefficient_files
+    from fcsitl.design.cache import default_coefficient_files
 
     files = default_coefficient_files(d / "coeffs")
     scn = d / "s.toml"

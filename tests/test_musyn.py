@@ -130,7 +130,8 @@ def test_iteration_rows_mixed_peak_is_the_full_sweeps_maximum():
     # the complex bound, until the complex bound is below the mixed maximum found): it must be the
     # maximum of the full AB13MD sweep, on a D-K iterate (iteration 1's loop, and a D-scaled one)
     from fcsitl.analysis.mu import complexified, mu_upper, parse_blocks
-    from fcsitl.design.musyn import _mixed_grid_peak, mu_grid
+    from fcsitl.design.musyn import mu_grid
+    from fcsitl.design.musyn.mugrid import mixed_grid_peak
 
     blocks = parse_blocks(RP_BLOCKS)
     P = generalized_plant(AF.axis("pitch"))
@@ -142,7 +143,7 @@ def test_iteration_rows_mixed_peak_is_the_full_sweeps_maximum():
         Mf = frequency_response(P.lft(K), W)
         up_c, _ = mu_grid(Mf, complexified(blocks))
         full = max(mu_upper(Mf[k], blocks).value for k in range(len(W)))
-        assert _mixed_grid_peak(Mf, up_c, blocks) == full
+        assert mixed_grid_peak(Mf, up_c, blocks) == full
 
 
 @pytest.mark.slow
@@ -151,15 +152,8 @@ def test_lowest_gamma_first_chooses_the_in_order_candidate():
     # must choose what trying them in rule order chooses (the same orders, the same iterate bit
     # for bit, the same count), on the first two D steps of pitch
     from fcsitl.analysis.mu import complexified, parse_blocks
-    from fcsitl.design.musyn import (
-        DKGrid,
-        DKOptions,
-        _choose_in_order,
-        _choose_lowest_gamma_first,
-        analysis_step,
-        d_step,
-        k_step,
-    )
+    from fcsitl.design.musyn import DKGrid, DKOptions, analysis_step, d_step, k_step
+    from fcsitl.design.musyn.dk import choose_in_order, choose_lowest_gamma_first
 
     blocks = parse_blocks(RP_BLOCKS)
     dblocks = complexified(blocks)
@@ -176,8 +170,8 @@ def test_lowest_gamma_first_chooses_the_in_order_candidate():
     for _ in range(2):
         fitted = [d_step(state, grid, blocks, opts, rule) for rule in (None, 1, 2, 3, 4)]
         fitted = [fs for fs in fitted if fs is not None]
-        a, na = _choose_in_order(fitted, next_state)
-        b, nb = _choose_lowest_gamma_first(fitted, P, blocks, 1, 1, opts, grid, dblocks)
+        a, na = choose_in_order(fitted, next_state)
+        b, nb = choose_lowest_gamma_first(fitted, P, blocks, 1, 1, opts, grid, dblocks)
         assert na == nb == len({tuple(fs[1]) for fs in fitted})
         assert a[1] == b[1]
         for name in ("up", "dd", "Mf", "Mx"):
@@ -192,7 +186,8 @@ def test_batched_fit_jacobian_is_scipys_two_point_jacobian():
     # D-K path does not change), also with parameters on their bounds
     from scipy.optimize._numdiff import approx_derivative
 
-    from fcsitl.design.musyn import _fd_jacobian, _logmag_params
+    from fcsitl.design.musyn.dscale import logmag_params
+    from fcsitl.design.musyn.numdiff import fd_jacobian
 
     rng = np.random.default_rng(7)
     w = np.logspace(-3, 3, 120)
@@ -211,7 +206,7 @@ def test_batched_fit_jacobian_is_scipys_two_point_jacobian():
         ld, sw = rng.normal(size=w.size), rng.uniform(0.1, 1.0, w.size)
 
         def f(p, n=n, ld=ld, sw=sw):
-            return sw * (_logmag_params(p, w, n) - ld)
+            return sw * (logmag_params(p, w, n) - ld)
 
         for trial in range(40):
             lo = np.where(np.isfinite(lb), lb, -2.0)
@@ -220,8 +215,8 @@ def test_batched_fit_jacobian_is_scipys_two_point_jacobian():
             if trial % 4 == 0:
                 j = int(rng.integers(1, npar))
                 p[j] = ub[j] if trial % 8 == 0 else lb[j]
-            np.testing.assert_array_equal(_logmag_params(p[None, :], w, n)[0], _logmag_params(p, w, n))
-            J = _fd_jacobian(lambda X, n=n, ld=ld, sw=sw: sw * (_logmag_params(X, w, n) - ld), p, f(p), lb, ub)
+            np.testing.assert_array_equal(logmag_params(p[None, :], w, n)[0], logmag_params(p, w, n))
+            J = fd_jacobian(lambda X, n=n, ld=ld, sw=sw: sw * (logmag_params(X, w, n) - ld), p, f(p), lb, ub)
             np.testing.assert_array_equal(J, approx_derivative(f, p, method="2-point", f0=f(p), bounds=(lb, ub)))
 
 
@@ -231,7 +226,7 @@ def test_slsqp_jacobian_is_scipys_constraint_jacobian():
     # variables' bounds), also on a bound and for one or several constraint values
     from scipy.optimize._numdiff import approx_derivative
 
-    from fcsitl.design.musyn import _SLSQP_EPS, _slsqp_jacobian
+    from fcsitl.design.musyn.numdiff import SLSQP_EPS, slsqp_jacobian
 
     rng = np.random.default_rng(3)
     A = rng.normal(size=(5, 4))
@@ -245,10 +240,10 @@ def test_slsqp_jacobian_is_scipys_constraint_jacobian():
         if trial % 2:
             x[1] = bounds[1][1]  # on the upper bound: the step is flipped
         lb, ub = np.array(bounds).T
-        want = approx_derivative(f, x, method="2-point", abs_step=_SLSQP_EPS, bounds=(lb, ub))
-        np.testing.assert_array_equal(_slsqp_jacobian(lambda X: np.array([f(r) for r in X]), x, bounds), want)
-        want1 = approx_derivative(lambda x: f(x)[:1], x, method="2-point", abs_step=_SLSQP_EPS, bounds=(lb, ub))
-        got1 = _slsqp_jacobian(lambda X: np.array([f(r)[:1] for r in X]), x, bounds)
+        want = approx_derivative(f, x, method="2-point", abs_step=SLSQP_EPS, bounds=(lb, ub))
+        np.testing.assert_array_equal(slsqp_jacobian(lambda X: np.array([f(r) for r in X]), x, bounds), want)
+        want1 = approx_derivative(lambda x: f(x)[:1], x, method="2-point", abs_step=SLSQP_EPS, bounds=(lb, ub))
+        got1 = slsqp_jacobian(lambda X: np.array([f(r)[:1] for r in X]), x, bounds)
         assert got1.shape == want1.shape == (4,)
         np.testing.assert_array_equal(got1, want1)
 
@@ -258,11 +253,12 @@ def test_polish_gradient_is_the_derivative_of_the_sampled_level():
     # (step 1e-6): they agree to 1e-5 of each column's scale (measured ≤ 2e-6, the differences' error)
     import itertools
 
-    from fcsitl.design.musyn import _rp_levels_and_gradient, _tf_coeffs
+    from fcsitl.design.musyn.lft import tf_coeffs
+    from fcsitl.design.musyn.polish import rp_levels_and_gradient
 
     P = generalized_plant(AF.axis("pitch"))
     K = ct.ss(ct.tf([40.0, 900.0, 300.0, 2.0], [1.0, 60.0, 700.0, 30.0, 0.05]))
-    num0, den0 = _tf_coeffs(K)
+    num0, den0 = tf_coeffs(K)
     inum, iden = np.flatnonzero(num0), np.flatnonzero(den0[1:]) + 1
     w = np.geomspace(1e-4, 1e4, 200)
     Pf = frequency_response(P, w)
@@ -283,12 +279,12 @@ def test_polish_gradient_is_the_derivative_of_the_sampled_level():
         dl[pairs[:, 0]],
     )
     x = np.r_[rng.normal(0, 0.05, len(inum) + len(iden)), 1.3]
-    sig, J = _rp_levels_and_gradient(x, *args)
+    sig, J = rp_levels_and_gradient(x, *args)
     assert J.shape == (200, len(x)) and np.all(sig > 0)
     for i in range(len(x)):
         e = np.zeros_like(x)
         e[i] = 1e-6
-        fd = (_rp_levels_and_gradient(x + e, *args)[0] - _rp_levels_and_gradient(x - e, *args)[0]) / 2e-6
+        fd = (rp_levels_and_gradient(x + e, *args)[0] - rp_levels_and_gradient(x - e, *args)[0]) / 2e-6
         assert np.max(np.abs(J[:, i] - fd)) <= 1e-5 * np.max(np.abs(fd))
 
 

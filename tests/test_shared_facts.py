@@ -56,7 +56,7 @@ def test_plant_refuses_can_options_by_the_shared_rules(capsys):
 
 def test_coefficient_file_rate_check_is_the_firmware_one(tmp_path):
     import firmware_model.coeffs as schema
-    from fcsitl.design.pipeline import default_coefficient_files
+    from fcsitl.design.cache import default_coefficient_files
     from fcsitl.sitl.run import SitlError, SitlOptions, run_sitl
 
     files = default_coefficient_files(tmp_path / "c", rate_hz=400.0, method="di")

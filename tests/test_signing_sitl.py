@@ -47,7 +47,7 @@ def _key(path, key=None):
 
 @pytest.fixture(scope="module")
 def coeffs(tmp_path_factory):
-    from fcsitl.design.pipeline import default_coefficient_files
+    from fcsitl.design.cache import default_coefficient_files
 
     files = default_coefficient_files(tmp_path_factory.mktemp("coeffs"))
     return f"{files['pitch']},{files['roll']}"

@@ -72,7 +72,7 @@ def scenario(tmp_path, name="s.toml", dur=4.5, noise=0.0, servo="first_order", a
 
 @pytest.fixture(scope="module")
 def coeffs(tmp_path_factory):
-    from fcsitl.design.pipeline import default_coefficient_files
+    from fcsitl.design.cache import default_coefficient_files
 
     files = default_coefficient_files(tmp_path_factory.mktemp("coeffs"))
     return f"{files['pitch']},{files['roll']}"

@@ -39,7 +39,7 @@ amplitude = -0.1
 
 @pytest.fixture(scope="module")
 def coeffs(tmp_path_factory):
-    from fcsitl.design.pipeline import default_coefficient_files
+    from fcsitl.design.cache import default_coefficient_files
 
     files = default_coefficient_files(tmp_path_factory.mktemp("coeffs"))
     return f"{files['pitch']},{files['roll']}"

@@ -48,7 +48,7 @@ amplitude = 0.1
 @pytest.fixture(scope="module")
 def designs(tmp_path_factory):
     """The shipped H-infinity pair and the dynamic-inversion pair (fcsitl.design.pipeline)."""
-    from fcsitl.design.pipeline import default_coefficient_files
+    from fcsitl.design.cache import default_coefficient_files
 
     d = tmp_path_factory.mktemp("designs")
     files = {}

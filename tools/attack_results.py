@@ -80,7 +80,7 @@ class Ctx:
         #: the checkout before the fix has no --figures: it draws the figures before it exits
         self.figures = ["--figures", "wait"] if "--figures" in help_text else []
         code = (
-            "import sys; from fcsitl.design.pipeline import default_coefficient_files as f;"
+            "import sys; from fcsitl.design.cache import default_coefficient_files as f;"
             "d = f(sys.argv[1]); print(d['pitch'], d['roll'])"
         )
         r = subprocess.run(

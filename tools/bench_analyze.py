@@ -47,7 +47,7 @@ from fcsitl.analysis.mu import frequency_response
 from fcsitl.analysis.robstab import default_omega
 from fcsitl.analysis.summary import analyze_controller
 from fcsitl.cli.analyze import airframe_of, controller_of
-from fcsitl.design.pipeline import default_coefficient_files
+from fcsitl.design.cache import default_coefficient_files
 from fcsitl.models.generalized import close_loop, generalized_plant
 
 NB_RS = IT_RS = np.array([1, 1, 1])

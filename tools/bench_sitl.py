@@ -282,7 +282,7 @@ def main(argv=None) -> int:
         return 0
 
     from fcsitl.airframe import load_airframe
-    from fcsitl.design.pipeline import default_coefficient_files
+    from fcsitl.design.cache import default_coefficient_files
 
     rate = load_airframe().loop_rate_hz
     tmp = Path(tempfile.mkdtemp(prefix="bench_sitl_"))

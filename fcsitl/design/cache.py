@@ -35,6 +35,7 @@ import firmware_model.coeffs as schema
 from firmware_model.axes import AXES
 
 from ..airframe import Airframe, airframe_text, load_airframe
+from .methods import SHIPPED_METHODS
 
 CACHE_ENV = "FCSITL_CACHE_DIR"  #: environment variable naming the cache folder ("" disables it)
 #: distributions whose version is part of the key (a design depends on their numerics)
@@ -182,3 +183,12 @@ def default_coefficient_files(
                 say(f"{method} {axis}: design cache not written ({e})")
         _write_atomic(doc, path)
     return files
+
+
+def shipped_coefficient_files(out_dir, airframe=None, rate_hz=None, methods=SHIPPED_METHODS) -> list[Path]:
+    """Every shipped controller (each method × axis) written under ``out_dir`` (designed or reused,
+    as :func:`default_coefficient_files`)."""
+    paths: list[Path] = []
+    for m in methods:
+        paths.extend(default_coefficient_files(out_dir, airframe, rate_hz, method=m).values())
+    return paths

@@ -1,15 +1,15 @@
 """From an airframe to a coefficient document: synthesis, discretization, checks.
 
 :func:`design` is the one entry the CLI, the SITL defaults and the export tests call. It is
-pure (returns documents); writing files is the caller's business, except in the
-``*_coefficient_files`` helpers, which exist for the CLI and the SITL and write JSON files.
+pure (returns documents); writing files is the caller's business (the files of the shipped
+defaults: :mod:`fcsitl.design.cache`, which imports this module on a miss; this module imports
+nothing of the cache, so the two are no circle).
 """
 
 from __future__ import annotations
 
 from collections.abc import Callable
 from dataclasses import dataclass, field
-from pathlib import Path
 
 import control as ct
 import numpy as np
@@ -31,13 +31,12 @@ from ..models.flown import (
 )
 from ..models.generalized import generalized_plant, performance_plant
 from ..models.uncertain import nominal_plant
-from .cache import default_coefficient_files  # noqa: F401  (designed once, then from the cache)
 from .coefffile import RATE_INPUTS, build_document
 from .di import DEFAULT_ESTIMATOR_TIME_CONSTANT_S, DI_INPUTS, di_controller
 from .discretize import discretize
 from .hinf import mixsyn
 from .lsdp import ncfsyn
-from .methods import METHODS, SHIPPED_METHODS  # the one list (re-exported for callers)
+from .methods import METHODS, SHIPPED_METHODS  # noqa: F401  (the one list, re-exported for callers)
 
 
 @dataclass
@@ -388,11 +387,3 @@ def _jsonable(x):
     if isinstance(x, float) and not np.isfinite(x):
         return None
     return x
-
-
-def shipped_coefficient_files(out_dir, airframe=None, rate_hz=None, methods=SHIPPED_METHODS) -> list[Path]:
-    """Every shipped controller (each method × axis) written under ``out_dir``."""
-    paths: list[Path] = []
-    for m in methods:
-        paths.extend(default_coefficient_files(out_dir, airframe, rate_hz, method=m).values())
-    return paths

@@ -17,8 +17,8 @@ import pytest
 
 from fcsitl.analysis.loops import feedback_part, rate_loop
 from fcsitl.cli.main import main as fcsitl_main
+from fcsitl.design.cache import default_coefficient_files
 from fcsitl.design.coefffile import as_two_dof, continuous_controller
-from fcsitl.design.pipeline import default_coefficient_files
 from fcsitl.errors import FcsitlError
 from fcsitl.export import ExportError, export_c
 from fcsitl.models.uncertain import nominal_plant

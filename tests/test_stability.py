@@ -16,7 +16,8 @@ from fcsitl.campaign.crosscheck import bisection_scenario, robstab_margin
 from fcsitl.campaign.flights import FlightBuilder
 from fcsitl.campaign.params import parse_parameters
 from fcsitl.campaign.sim import fly
-from fcsitl.design.pipeline import default_coefficient_files, discrete_loop_radius
+from fcsitl.design.cache import default_coefficient_files
+from fcsitl.design.pipeline import discrete_loop_radius
 from fcsitl.models.uncertain import nominal_plant
 from fcsitl.requirements import (
     AxisWindows,

@@ -46,6 +46,7 @@ import numpy as np
 
 from .axes import AXES
 from .inputfile import InputFileError, first_non_finite, parse_json, read_text, short
+from .lawspec import LawError, LawSpec, parse_law
 
 SCHEMA = "fcsitl.coefficients"
 SCHEMA_VERSION = 1
@@ -101,6 +102,9 @@ FORMS: dict[str, tuple[str, ...]] = {
 }
 #: the rate-controller forms (the firmware's outer attitude loop drives them)
 RATE_FORMS = ("rate_error", "two_dof")
+#: how far beyond 1 the spectral radius of a law file's linearization may be (its integrator is
+#: at exactly 1; eigenvalue rounding)
+LAW_RHO_TOL = 1e-9
 
 #: a coefficient document: the parsed JSON object
 Doc: TypeAlias = dict[str, Any]
@@ -174,6 +178,8 @@ class Coefficients:
     outer_loop: dict[str, float] | None = None
     #: the ``continuous`` section's (A, B, C, D), validated like the discrete one, or None
     continuous: tuple[np.ndarray, ...] | None = None
+    #: the ``law`` section (a PID law the firmware runs instead of the state space), or None
+    law: LawSpec | None = None
 
     @property
     def axis(self) -> str:
@@ -213,6 +219,15 @@ def form_of(input_names: list[str] | tuple[str, ...]) -> str | None:
         if names == inputs:
             return form
     return None
+
+
+def refuse_law(c: Coefficients, consumer: str) -> None:
+    """Refuse a file whose ``law`` section ``consumer`` cannot run, in one line naming ``law``."""
+    if c.law is not None:
+        raise CoefficientFileError(
+            f"{c.source}: 'law' {c.law.type!r}: {consumer} runs state-space controllers only, not a PID law "
+            "(its 'discrete' section is only the law's small-signal linearization)"
+        )
 
 
 def require_form(c: Coefficients, allowed: tuple[str, ...] | list[str], consumer: str) -> str:
@@ -383,9 +398,18 @@ def validate(doc: Doc, source: str = "<dict>") -> Coefficients:
     dt = _positive(d, "dt", "discrete.dt", source)
     if not rates_match(1.0 / dt, rate):
         raise CoefficientFileError(f"{source}: 'discrete.dt' {dt} s does not match sample_rate_hz {rate}")
+    law = _law(doc, source)
     if n:
         rho = float(np.max(np.abs(np.linalg.eigvals(A))))
-        if rho >= 1.0:
+        if law is not None:
+            # the law's linearization: its integrator is a pole at exactly 1 (bounded by the law's
+            # own limit, not by the state space the firmware does not run)
+            if rho > 1.0 + LAW_RHO_TOL:
+                raise CoefficientFileError(
+                    f"{source}: 'discrete' (the law's linearization) has a pole outside the unit circle "
+                    f"(spectral radius {rho:.9f})"
+                )
+        elif rho >= 1.0:
             raise CoefficientFileError(
                 f"{source}: discrete controller is unstable (spectral radius {rho:.6f} >= 1); "
                 "the firmware only runs stable controllers"
@@ -434,7 +458,28 @@ def validate(doc: Doc, source: str = "<dict>") -> Coefficients:
         if not isinstance(ol, dict):
             raise CoefficientFileError(f"{source}: 'outer_loop' must be an object or null")
         ol = {key: _positive(ol, key, f"outer_loop.{key}", source) for key in OUTER_LOOP_DEFAULTS}
-    return Coefficients(doc, A, B, C, D, float(dt), L, u_min, u_max, source, ol, continuous)
+    return Coefficients(doc, A, B, C, D, float(dt), L, u_min, u_max, source, ol, continuous, law)
+
+
+def _law(doc: Doc, source: str) -> LawSpec | None:
+    """The validated ``law`` section (None without one): a two-input file, no anti-windup gain."""
+    sec = doc.get("law")
+    if sec is None:
+        return None
+    names = [i.get("name") for i in doc["inputs"]]
+    if form_of(names) != "two_dof":
+        raise CoefficientFileError(
+            f"{source}: 'law' needs the two_dof inputs {list(FORMS['two_dof'])} (reference and measurement), "
+            f"got 'inputs' {names}"
+        )
+    if doc.get("anti_windup") is not None:
+        raise CoefficientFileError(
+            f"{source}: 'anti_windup' with a 'law': the law has its own integrator limit; remove anti_windup"
+        )
+    try:
+        return parse_law(sec, doc["axis"])
+    except LawError as e:
+        raise CoefficientFileError(f"{source}: {e}") from None
 
 
 def loads(text: str, source: str = "<string>") -> Coefficients:

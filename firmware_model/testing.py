@@ -101,6 +101,41 @@ def pi_doc(
     )
 
 
+def law_doc(
+    kind: str,
+    gains: Mapping[str, float] | None = None,
+    *,
+    axis: str = "pitch",
+    rate_hz: float = 400.0,
+    u_min: float = -1.0,
+    u_max: float = 1.0,
+    **kw: Any,
+) -> Doc:
+    """A finalized coefficient document running a PID ``law`` (``pid-px4`` / ``pid-ardupilot-heli``):
+    the autopilot's defaults overridden by ``gains`` (generic keys), ``discrete`` its linearization."""
+    from .control.pid import linearization
+    from .lawspec import law_section, parse_law
+
+    sec = law_section(kind, axis, gains or {})
+    A, B, C, D = linearization(parse_law(sec, axis), 1.0 / rate_hz)
+    doc = coeff_doc(
+        A,
+        B,
+        C,
+        D,
+        axis=axis,
+        inputs=("rate_cmd", "rate"),
+        rate_hz=rate_hz,
+        u_min=u_min,
+        u_max=u_max,
+        method="pid",
+        **kw,
+    )
+    doc = {k: v for k, v in doc.items() if k != "sha256"}
+    doc["law"] = sec
+    return finalize(doc)
+
+
 def random_stable_doc(
     n: int,
     m: int = 1,

@@ -65,6 +65,7 @@ def reduce_file(path, order: int, airframe: str | None = None):
     c = schema.load(path)
     try:
         schema.require_form(c, schema.RATE_FORMS, "reduce (rate controllers only)")
+        schema.refuse_law(c, "reduce")
     except schema.CoefficientFileError as e:
         raise FcsitlError(str(e)) from None
     af = airframe_of(c, airframe)

@@ -10,6 +10,7 @@ from __future__ import annotations
 import re
 from dataclasses import dataclass
 
+import firmware_model.coeffs as schema
 from firmware_model.coeffs import Coefficients
 
 from .. import __version__
@@ -155,6 +156,11 @@ def export_one(
         raise ExportError(f"unknown precision {precision!r}")
     if tol_u is not None and not (tol_u > 0):
         raise ExportError(f"--tol must be a positive number, got {tol_u!r}")
+    if coeffs.law is not None:
+        try:
+            schema.refuse_law(coeffs, "the C export (until it generates PID laws)")
+        except schema.CoefficientFileError as e:
+            raise ExportError(str(e)) from None
     seq = reference_sequence(coeffs)
     try:
         ss = state_space_realization(coeffs.A, coeffs.B, coeffs.C, coeffs.D, coeffs.L, ss_form)

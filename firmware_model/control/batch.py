@@ -30,6 +30,7 @@ from numpy.typing import NDArray
 
 from ..axes import ARRAY_ORDER
 from .chain import AXIS_ORDER, MODE_ATTITUDE, SIGNALS, AxisController
+from .pid_batch import BatchRateLaw, batch_rate_law
 
 Array = NDArray[np.float64]
 Mask = NDArray[np.bool_]
@@ -108,6 +109,10 @@ class BatchStateSpace:
     def reset(self) -> None:
         self.x.fill(0.0)
 
+    def reset_flights(self, which: Mask) -> None:
+        """:meth:`reset` for the flights ``which`` only."""
+        self.x[:, which] = 0.0
+
     def output(self, e: Array) -> Array:
         """Unsaturated commands ``C x + D e`` for inputs ``e`` of shape ``(m, N)``."""
         v: Array = self.C @ self.x + self.D @ e
@@ -140,7 +145,11 @@ class BatchAxisController:
 
     def __init__(self, coeffs: Any, n_flights: int, *, anti_windup: bool = True) -> None:
         self.coeffs = coeffs
-        self.ctrl = BatchStateSpace.from_coefficients(coeffs, n_flights, anti_windup=anti_windup)
+        self.ctrl: BatchStateSpace | BatchRateLaw = (
+            BatchStateSpace.from_coefficients(coeffs, n_flights, anti_windup=anti_windup)
+            if coeffs.law is None
+            else batch_rate_law(coeffs.law, coeffs.dt, coeffs.u_min, coeffs.u_max, n_flights)
+        )
         scalar = AxisController(coeffs, anti_windup=anti_windup)  # the input map, as the firmware builds it
         self.idx: NDArray[np.intp] = scalar.idx
         #: which signal rows the controller reads (the chain fills only those)
@@ -157,7 +166,7 @@ class BatchAxisController:
 
     def reset_flights(self, which: Mask) -> None:
         """:meth:`reset` for the flights ``which`` only."""
-        self.ctrl.x[:, which] = 0.0
+        self.ctrl.reset_flights(which)
         self.v[which] = 0.0
         self.u[which] = 0.0
 

@@ -31,6 +31,7 @@ from numpy.typing import NDArray
 
 from ..axes import ARRAY_ORDER
 from ..coeffs import KNOWN_INPUTS
+from .pid import RateLaw, rate_law
 from .statespace import StateSpaceController
 
 if TYPE_CHECKING:
@@ -74,6 +75,14 @@ def outer_loop(att_cmd: float, att: float, gain: float, rate_limit: float, rate_
     return r
 
 
+def law_of(coeffs: Coefficients, *, anti_windup: bool = True) -> StateSpaceController | RateLaw:
+    """The law a coefficient file asks the firmware to run: its ``law`` section's PID law
+    (:mod:`.pid`), else its discrete state space (``anti_windup`` only applies to the latter)."""
+    if coeffs.law is not None:
+        return rate_law(coeffs.law, coeffs.dt, coeffs.u_min, coeffs.u_max)
+    return StateSpaceController.from_coefficients(coeffs, anti_windup=anti_windup)
+
+
 class AxisController:
     """One axis: a discrete controller plus the map from named signals to its input vector.
 
@@ -89,7 +98,7 @@ class AxisController:
 
     def __init__(self, coeffs: Coefficients, *, anti_windup: bool = True) -> None:
         self.coeffs = coeffs
-        self.ctrl = StateSpaceController.from_coefficients(coeffs, anti_windup=anti_windup)
+        self.ctrl: StateSpaceController | RateLaw = law_of(coeffs, anti_windup=anti_windup)
         names = coeffs.input_names
         self.idx = np.array([_SIG[n] for n in names], dtype=np.intp)
         self.e = np.zeros(len(names))

@@ -140,11 +140,25 @@ def test_no_controller_settles_both_signs_of_a_bias_beyond_the_band(tmp_path, hi
     spec = load_campaign(path)
     af, scn, params, reqs = spec.load()
     out = tmp_path / "run"
-    Campaign(spec, out, progress=False).run()
+    summary = Campaign(spec, out, progress=False).run()
     tab = table_dict(out)
     names = [p.name for p in params]
     V = np.column_stack([np.array(tab[n], float) for n in names])
     bias = V[:, names.index("gyro_bias_rad_s")]
+    # summary.json: the floors, and the pass counts over the feasible part beside the whole box's
+    bad = [f for f in summary["feasibility"] if f["infeasible"]]
+    assert {(f["requirement"], f["axis"], f["kind"]) for f in bad} == {
+        ("settling_time_s", ax, "gyro_bias_band") for ax in ("pitch", "roll")
+    }
+    st = summary["controllers"]["hinf"]["requirements"]["settling_time_s"]
+    feas = np.abs(bias) < 0.004
+    ok = np.array(tab["req.settling_time_s.passed"])
+    assert st["feasible"]["flights"] == int(feas.sum()) and st["feasible"]["passed"] == int((ok & feas).sum())
+    assert (
+        st["flights"] == len(bias) and "feasible" not in summary["controllers"]["hinf"]["requirements"]["overshoot_pct"]
+    )
+    whole = summary["controllers"]["hinf"]["feasible"]
+    assert whole["passed"] == int((np.array(tab["passed"]) & feas).sum())
     plus = [i for i in range(len(bias)) if bias[i] == b]
     minus = [i for i in range(len(bias)) if bias[i] == -b]
     assert plus and minus

@@ -419,6 +419,7 @@ class Campaign:
                         f"requirements.{r.name}: the scenario measures no {r.metric} (no event to measure it on)"
                     )
         self.plan = make_plan(params, spec.flights, spec.sampling, spec.seed)
+        self.assess_feasibility()
         if self.resume:  # the files flown so far, copied into the folder when it started
             saved = self._read_state()["controllers"]
             self._files = {n: {a: self.out / "controllers" / n / f"{a}.json" for a in fs} for n, fs in saved.items()}
@@ -432,6 +433,18 @@ class Campaign:
                         raise CampaignError(f"--resume {self.out}: {f} changed since the campaign started")
         else:
             self._files = resolve_controllers(spec, af, self.out, self.say)
+
+    def assess_feasibility(self) -> None:
+        """The controller-independent floors over the plan (:mod:`.feasibility`): ``floors``, and
+        ``infeasible``: requirement -> (N,) bool, the flights where no controller can meet it."""
+        from .feasibility import assess, infeasible_flights
+
+        V = self.plan.values()
+        self.floors = assess(self.params, self.reqs, self.scn, self.af, V=V)
+        self.infeasible = infeasible_flights(self.floors, self.params, V, self.scn, self.af)
+        for f in self.floors:
+            if f.infeasible and f.rigorous:
+                self.say(f.line())
 
     def write_state(self) -> None:
         """Copy the controllers, write campaign.json and plan.parquet (a new campaign)."""

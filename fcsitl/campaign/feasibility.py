@@ -370,14 +370,14 @@ def reach_time_floor(
     target``, ``h`` the impulse response of ``K / (m s^2 + c s + k)`` with ``m = m_scale / wn^2``,
     ``c = c_scale 2 zeta / wn`` (the LFT's perturbed mass and damping). ``inf`` if not within
     ``horizon_s``. A rigorous floor on the settling time (the bound exceeds any admissible response)."""
-    from scipy.signal import impulse, lti
+    from scipy.signal import fftconvolve, impulse, lti
 
     m = m_scale / wn**2
     c = c_scale * 2.0 * zeta / wn
     t = np.arange(0.0, horizon_s + dt, dt)
     _, h = impulse(lti([dc_gain], [m, c, k]), T=t)
     u = np.minimum(slew * np.maximum(t - delay_s, 0.0), u_max)
-    bound = np.convolve(np.abs(h), u)[: t.size] * dt
+    bound = fftconvolve(np.abs(h), u)[: t.size] * dt
     hit = np.nonzero(bound >= target)[0]
     return float(t[hit[0]]) if hit.size else math.inf
 

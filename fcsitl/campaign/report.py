@@ -73,11 +73,17 @@ def scan_results(camp, name: str):
     ``stride``-th flight plus failing flights), ``hists`` requirement -> (edges, counts, non-finite).
     """
     reqs = [r for r in camp.reqs]
-    scan: dict = {"n": 0, "passed": 0, "rejected": 0, "fail_any": 0, "req": {}}
+    scan: dict = {"n": 0, "passed": 0, "rejected": 0, "fail_any": 0, "req": {}, "feasible": {"k": 0, "n": 0}}
+    infeasible = getattr(camp, "infeasible", {})
+    any_infeasible = np.any(np.stack(list(infeasible.values())), axis=0) if infeasible else None
     for c in _chunk_columns(camp, name):
         m = c["flight"].size
         scan["n"] += m
         scan["passed"] += int(c["passed"].sum())
+        if any_infeasible is not None:  # flights outside every region where no controller can pass
+            feas = ~any_infeasible[c["flight"]]
+            scan["feasible"]["n"] += int(feas.sum())
+            scan["feasible"]["k"] += int((c["passed"] & feas).sum())
         scan["fail_any"] += int((~c["passed"]).sum())
         if "rejected_samples" in c:
             scan["rejected"] += int(np.count_nonzero(c["rejected_samples"]))
@@ -87,9 +93,15 @@ def scan_results(camp, name: str):
                 continue
             v, ok, ax = c[key], c[f"req.{r.name}.passed"], c[f"req.{r.name}.axis"]
             rel = _relative(r, v, ax)
-            st = scan["req"].setdefault(r.name, {"k": 0, "n": 0, "worst": None, "lo": np.inf, "hi": -np.inf})
+            st = scan["req"].setdefault(
+                r.name, {"k": 0, "n": 0, "kf": 0, "nf": 0, "worst": None, "lo": np.inf, "hi": -np.inf}
+            )
             st["k"] += int(ok.sum())
             st["n"] += m
+            if r.name in infeasible:
+                feas = ~infeasible[r.name][c["flight"]]
+                st["nf"] += int(feas.sum())
+                st["kf"] += int((ok & feas).sum())
             fin = v[np.isfinite(v)]
             if fin.size:
                 st["lo"], st["hi"] = min(st["lo"], float(fin.min())), max(st["hi"], float(fin.max()))
@@ -178,6 +190,7 @@ def requirement_stats(camp, scan: dict) -> dict:
             "passed": k,
             "pass_fraction": k / n if n else None,
             "pass_ci95": clopper_pearson(k, n),
+            **_feasible_part(r.name in getattr(camp, "infeasible", {}), st.get("kf", 0), st.get("nf", 0)),
             "worst_sampled": {
                 "flight": w["flight"],
                 "seed": w["seed"],
@@ -190,6 +203,21 @@ def requirement_stats(camp, scan: dict) -> dict:
             },
         }
     return out
+
+
+def _feasible_part(has_region: bool, k: int, n: int) -> dict:
+    """``feasible``: the pass counts over the flights outside the region where no controller can
+    pass (:mod:`.feasibility`); absent when there is no such region."""
+    if not has_region:
+        return {}
+    return {
+        "feasible": {
+            "flights": n,
+            "passed": k,
+            "pass_fraction": k / n if n else None,
+            "pass_ci95": clopper_pearson(k, n),
+        }
+    }
 
 
 def _fly_alone(ctx: Context, req, V: np.ndarray, seed: int, windows) -> tuple[dict, float]:
@@ -385,6 +413,7 @@ def finish(camp, ex, timing: dict) -> dict:
             {"name": r.name, "metric": r.metric, "bound": r.bounds, "unit": r.unit, "source": r.source}
             for r in camp.reqs
         ],
+        "feasibility": [f.as_json() for f in getattr(camp, "floors", [])],
         "controllers": {},
         "stability_detection": growth_resolution_note(camp.scn),
         "timing": dict(timing),
@@ -403,6 +432,7 @@ def finish(camp, ex, timing: dict) -> dict:
             "passed": k,
             "pass_fraction": k / n if n else None,
             "pass_ci95": clopper_pearson(k, n),
+            **_feasible_part(bool(getattr(camp, "infeasible", {})), scan["feasible"]["k"], scan["feasible"]["n"]),
             "requirements": stats,
         }
         stab = stability_summary(camp.out, name, camp.params)

@@ -138,6 +138,8 @@ def test_default_controllers_end_to_end(tmp_path):
         assert f["step"]["overshoot_pct"] is not None and f["iae"] > 0 and f["peak_actuator"] > 0
         assert abs(f["step"]["final_error"]) < 0.02 * 0.2  # settled on the 0.2 rad/s step (2 % band)
         assert f["disturbance"]["peak_deviation"] == pytest.approx(0.1, abs=0.02)
+        # H-infinity's step hits the 20 /s servo slew limit (whole periods at the limit), never a deflection limit
+        assert f["saturation_s"] == 0.0 and f["slew_limited_s"] > 0
     for png in ("response.png", "actuators.png"):
         assert (out / png).read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
     cols, data = read_csv(out / "plant.csv")

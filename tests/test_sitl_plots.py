@@ -106,7 +106,7 @@ def test_the_annotations_are_drawn(tmp_path, monkeypatch):
         summary={**SUMMARY, "requirements": {"checks": checks}},
         slew={"pitch": 20.0, "roll": 20.0},
     )
-    assert "overshoot 44.3 % (<= 20 %)" in texts
+    assert "overshoot 44.3 % > 20 %" in texts  # the bound missed (enforced: no advisory word)
     assert "settled 1.32 s" in texts  # (no settling requirement in this summary: no bound shown)
     assert "not recovered (<= 1 s)" in texts
     assert "overshoot bound 20 %" in texts and "slew limit ±20 /s" in texts

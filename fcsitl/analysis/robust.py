@@ -22,7 +22,6 @@ import numpy as np
 
 from ..airframe import resolve_axis
 from ..errors import FcsitlError
-from ..figures import lay_out
 from .mu import (
     RP_BLOCKS,
     FrequencyResponder,
@@ -192,56 +191,65 @@ def strip_curves(res: dict) -> dict:
     return {k: v for k, v in res.items() if k != "curves"}
 
 
+def _through_peak(w, curve, peak_w: float, peak: float):
+    """The sampled curve with the refined peak inserted at its frequency, so the drawn curve
+    reaches the marked peak (the peak search refines between the grid points)."""
+    w, curve = np.asarray(w, float), np.asarray(curve, float)
+    if not (np.isfinite(peak_w) and np.isfinite(peak)):
+        return w, curve
+    i = int(np.searchsorted(w, peak_w))
+    return np.insert(w, i, peak_w), np.insert(curve, i, peak)
+
+
 def plot_mu(res: dict, path, title: str | None = None) -> Path:
     """µ upper/lower bounds vs frequency for RS and RP (with NP) — thesis figures 28-31.
 
-    Writes a PNG (matplotlib Agg) to ``path`` and returns the path.
+    The upper-bound curves pass through their refined peaks (the marked points). Writes a PNG
+    (matplotlib Agg) to ``path`` and returns the path.
     """
-    import matplotlib
+    from .. import figures as fs
 
-    matplotlib.use("Agg")
-    import matplotlib.pyplot as plt
-
+    plt = fs.pyplot()
     c = res["curves"]
     w = c["omega"]
-    fig, axs = plt.subplots(1, 2, figsize=(11, 4))
     rs, rp = res["rs"], res["rp"]
-    a = axs[0]
-    a.semilogx(w, c["rs_upper"], "b-", label="µ upper")
-    a.semilogx(w, np.where(c["rs_lower"] > 0, c["rs_lower"], np.nan), "r--", label="µ lower")
-    a.plot(
-        [rs["peak_frequency_rad_s"]],
-        [rs["upper"]],
-        "ko",
-        ms=4,
-        label=f"peak {rs['upper']:.4f} at {rs['peak_frequency_rad_s']:.3f} rad/s",
-    )
-    a.set_title("Robust stability")
-    a.set_xlabel("frequency [rad/s]")
-    a.set_ylabel("µ")
-    a.grid(True, which="both", alpha=0.3)
-    a.legend(fontsize=8)
-    a = axs[1]
-    a.semilogx(w, c["rp_upper"], "b-", label="RP µ upper")
-    a.semilogx(w, np.where(c["rp_lower"] > 0, c["rp_lower"], np.nan), "r--", label="RP µ lower")
-    a.semilogx(w, c["np"], "g-.", label="NP (σ̄ of M22)")
-    a.plot(
-        [rp["peak_frequency_rad_s"]],
-        [rp["upper"]],
-        "ko",
-        ms=4,
-        label=f"RP peak {rp['upper']:.4f} at {rp['peak_frequency_rad_s']:.3f} rad/s",
-    )
-    a.axhline(1.0, color="k", lw=0.6)
-    a.set_title("Nominal and robust performance")
-    a.set_xlabel("frequency [rad/s]")
-    a.grid(True, which="both", alpha=0.3)
-    a.legend(fontsize=8)
-    if title:
-        fig.suptitle(title)
-    lay_out(fig)
-    path = Path(path)
-    path.parent.mkdir(parents=True, exist_ok=True)
-    fig.savefig(path, dpi=110)
-    plt.close(fig)
+    with fs.style():
+        fig, axs = plt.subplots(1, 2, figsize=(11.5, 4.4))
+        a = axs[0]
+        a.semilogx(*_through_peak(w, c["rs_upper"], rs["peak_frequency_rad_s"], rs["upper"]), "b-", label="µ upper")
+        a.semilogx(w, np.where(c["rs_lower"] > 0, c["rs_lower"], np.nan), "r--", label="µ lower")
+        a.plot(
+            [rs["peak_frequency_rad_s"]],
+            [rs["upper"]],
+            "ko",
+            ms=4,
+            label=f"peak {rs['upper']:.4f} at {rs['peak_frequency_rad_s']:.3f} rad/s",
+        )
+        fs.hline(a, 1.0, "bound", "µ = 1 (robust stability bound)")
+        a.set_title("Robust stability")
+        a.set_xlabel("frequency [rad/s]")
+        a.set_ylabel("µ [-]")
+        a.grid(True, which="both", alpha=0.3)
+        fs.legend(a)
+        a = axs[1]
+        a.semilogx(*_through_peak(w, c["rp_upper"], rp["peak_frequency_rad_s"], rp["upper"]), "b-", label="RP µ upper")
+        a.semilogx(w, np.where(c["rp_lower"] > 0, c["rp_lower"], np.nan), "r--", label="RP µ lower")
+        a.semilogx(w, c["np"], "g-.", label="NP (σ̄ of M22)")
+        a.plot(
+            [rp["peak_frequency_rad_s"]],
+            [rp["upper"]],
+            "ko",
+            ms=4,
+            label=f"RP peak {rp['upper']:.4f} at {rp['peak_frequency_rad_s']:.3f} rad/s",
+        )
+        fs.hline(a, 1.0, "bound", "µ = 1 (robust performance bound)")
+        a.set_title("Nominal and robust performance")
+        a.set_xlabel("frequency [rad/s]")
+        a.set_ylabel("µ [-]")
+        a.grid(True, which="both", alpha=0.3)
+        fs.legend(a)
+        if title:
+            fs.suptitle(fig, title)
+        path = Path(path)
+        fs.save(fig, path)
     return path

@@ -10,7 +10,9 @@ limit, disturbance recovery. Definitions (also in docs/sitl.md):
   window (None if it never settles inside the window).
 * ``iae``: ``sum |r - y| dt`` over the whole flight [rad or rad s^-1 times s].
 * ``peak_actuator``: ``max |u|`` [normalized]; ``saturation_s``: time with ``u`` at a deflection
-  limit (within 1e-6) [s].
+  limit (within 1e-6) [s]; beside it ``slew_limited_s``: time the servo moved at its slew limit
+  (loop periods in which the deflection changed by at least ``SLEW_FRACTION`` of the limit times
+  the period; a period limited for only part of it is not counted) [s], None for an ideal servo.
 * ``disturbance``: for the axis's first ``disturbance_step`` of size ``D`` at ``td``: the peak
   deviation ``max |y - r|`` after it and ``recovery_s``, the time after which
   ``|y - r| <= 10 % |D|`` for the rest of its window.
@@ -26,7 +28,19 @@ import math
 from ..requirements import LIMIT_TOL, RECOVERY_BAND, SETTLE_BAND, MetricAccumulator, scenario_windows
 from ..scenario import AXES, Scenario
 
-__all__ = ["LIMIT_TOL", "RECOVERY_BAND", "SETTLE_BAND", "axis_figures", "axis_metrics", "clean", "flight_figures"]
+SLEW_FRACTION = 0.999  #: a loop period counts as slew-limited when |Δ deflection| >= this x limit x period
+
+__all__ = [
+    "LIMIT_TOL",
+    "SLEW_FRACTION",
+    "slew_limited_s",
+    "RECOVERY_BAND",
+    "SETTLE_BAND",
+    "axis_figures",
+    "axis_metrics",
+    "clean",
+    "flight_figures",
+]
 
 
 def _col(cols, data, name):
@@ -50,8 +64,21 @@ def axis_metrics(cols, data, scn: Scenario, axis: str, u_min: float, u_max: floa
     return acc
 
 
-def axis_figures(cols, data, scn: Scenario, axis: str, u_min: float, u_max: float, dt: float) -> dict:
-    """Figures of one axis (see the module docstring), computed by :mod:`fcsitl.requirements`."""
+def slew_limited_s(deflection, dt: float, slew_per_s: float | None) -> float | None:
+    """Time the servo moved at its slew limit [s] (see the module docstring); None for no limit."""
+    import numpy as np
+
+    if slew_per_s is None or not math.isfinite(slew_per_s) or len(deflection) < 2:
+        return None
+    moved = np.abs(np.diff(np.asarray(deflection, float)))
+    return float(np.count_nonzero(moved >= SLEW_FRACTION * slew_per_s * dt)) * dt
+
+
+def axis_figures(
+    cols, data, scn: Scenario, axis: str, u_min: float, u_max: float, dt: float, slew_per_s: float | None = None
+) -> dict:
+    """Figures of one axis (see the module docstring), computed by :mod:`fcsitl.requirements`;
+    ``slew_per_s`` the servo's slew limit [normalized/s] (None: an ideal servo, not reported)."""
     acc = axis_metrics(cols, data, scn, axis, u_min, u_max, dt)
     win = acc.w
     u = _col(cols, data, f"u_{axis}")
@@ -60,6 +87,7 @@ def axis_figures(cols, data, scn: Scenario, axis: str, u_min: float, u_max: floa
         "iae": m["iae"],
         "peak_actuator": m["peak_actuator"] if len(u) else 0.0,
         "saturation_s": m["saturation_s"],
+        "slew_limited_s": slew_limited_s(_col(cols, data, f"defl_{axis}"), dt, slew_per_s),
         "step": None,
         "disturbance": None,
     }
@@ -87,10 +115,12 @@ def axis_figures(cols, data, scn: Scenario, axis: str, u_min: float, u_max: floa
     return fig
 
 
-def flight_figures(cols, data, scn: Scenario, limits: dict, rate_hz: float) -> dict:
-    """Per-axis figures for both axes. ``limits``: axis -> (u_min, u_max)."""
+def flight_figures(cols, data, scn: Scenario, limits: dict, rate_hz: float, slew: dict | None = None) -> dict:
+    """Per-axis figures for both axes. ``limits``: axis -> (u_min, u_max); ``slew``: axis -> the
+    servo's slew limit [normalized/s] (None or absent: an ideal servo)."""
     dt = 1.0 / rate_hz
-    return {ax: axis_figures(cols, data, scn, ax, limits[ax][0], limits[ax][1], dt) for ax in AXES}
+    slew = slew or {}
+    return {ax: axis_figures(cols, data, scn, ax, limits[ax][0], limits[ax][1], dt, slew.get(ax)) for ax in AXES}
 
 
 def clean(obj):

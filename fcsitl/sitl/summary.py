@@ -89,7 +89,8 @@ def flight_figures(summary: dict, out: Path, af: Airframe, scn: Scenario) -> dic
     if not len(data):
         return None
     limits = {ax: (af.axis(ax).u_min, af.axis(ax).u_max) for ax in AXES}
-    summary["axes"] = flight_figures(cols, data, scn, limits, af.loop_rate_hz)
+    slew = None if scn.servo == "ideal" else {ax: af.axis(ax).u_rate_limit for ax in AXES}
+    summary["axes"] = flight_figures(cols, data, scn, limits, af.loop_rate_hz, slew)
     dt = 1.0 / af.loop_rate_hz
     return {ax: axis_metrics(cols, data, scn, ax, limits[ax][0], limits[ax][1], dt).result() for ax in AXES}
 

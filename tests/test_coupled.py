@@ -221,7 +221,7 @@ def test_mu_of_the_coupled_loop(af, files):
     assert C.exact_radius(s, d, cr) >= 1.0
     assert C.exact_radius(s, 0.999 * d, cr) < 1.0
     # the sampled-port LFT's nominal loop is the loop itself (closed-loop poles identical)
-    plant, _ = C._mu_setup(s, cr)
+    plant, _ = C.mu_setup(s, cr)
     ev = np.linalg.eigvals(C.close_pair(plant, s.laws).A)
     ev0 = np.linalg.eigvals(C.close_pair(C.build_plant(s), s.laws).A)
     assert np.sort_complex(ev) == pytest.approx(np.sort_complex(ev0), abs=1e-9)

@@ -11,9 +11,6 @@ from ...errors import FcsitlError
 from .blocks import RP_BLOCKS, block_layout, check_shape, pad_square, parse_blocks
 from .rank_one import mu_real_rank_one
 
-# ----------------------------------------------------------------------------------------------
-# lower bound
-
 
 def det_check(M, Delta) -> float:
     """``|det(I - M Δ)|``: zero (to rounding) when Δ destabilizes."""

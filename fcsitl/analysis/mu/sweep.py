@@ -33,10 +33,6 @@ def mu_bounds(M, blocks=RP_BLOCKS, *, polish: bool = False, seed: int = 0) -> di
     }
 
 
-# ----------------------------------------------------------------------------------------------
-# over frequency
-
-
 class FrequencyResponder:
     """Frequency response of one state-space system at any frequencies, on matrices.
 

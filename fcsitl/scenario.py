@@ -25,7 +25,7 @@ A scenario is a TOML file (shipped: ``fcsitl/data/scenario_default.toml``)::
     [[events]]
     time_s = 0.5
     axis = "pitch"                # "pitch", "roll" or "both"
-    kind = "step"                 # step | doublet | disturbance_step | gust | turbulence
+    kind = "step"                 # step | doublet | disturbance_step | gust | turbulence | sysid
     amplitude = 0.2               # rad/s (rate mode) or rad (attitude mode)
     unit = "rad/s"                # optional: rad/s, deg/s, rad, deg
 
@@ -71,6 +71,9 @@ from .errors import FcsitlError
 from .requirements import RequirementError, parse_requirements
 
 SETPOINT_KINDS = ("step", "doublet")
+#: the system-identification sweep flown by the firmware's SysID mode (:class:`Sweep`)
+SYSID_KIND = "sysid"
+SYSID_INJECTIONS = ("rate", "actuator")
 DISTURBANCE_KINDS = ("disturbance_step", "gust", "turbulence")
 KINDS = SETPOINT_KINDS + DISTURBANCE_KINDS
 MODES = ("rate", "attitude")
@@ -116,6 +119,93 @@ class Event:
 
 
 @dataclass(frozen=True)
+class Sweep:
+    """A ``kind = "sysid"`` event: the firmware's SysID mode entered at ``time_s`` [s] on
+    ``axis`` with ``injection`` ``"rate"`` (``magnitude`` in rad/s, added to the rate target)
+    or ``"actuator"`` (normalized, added at the mixer input); the chirp's frequencies [Hz] and
+    times [s] are the SID_* parameters (docs/mavlink.md, "System identification mode")."""
+
+    time_s: float
+    axis: str
+    injection: str
+    magnitude: float
+    f_start_hz: float
+    f_stop_hz: float
+    fade_in_s: float
+    record_s: float
+    fade_out_s: float
+
+
+#: the keys of a sysid event, each required but ``unit`` (of the magnitude: rad/s or deg/s)
+SWEEP_KEYS = (
+    "time_s",
+    "kind",
+    "axis",
+    "injection",
+    "magnitude",
+    "f_start_hz",
+    "f_stop_hz",
+    "fade_in_s",
+    "record_s",
+    "fade_out_s",
+)
+
+
+def _sweep(e: dict, w: str, duration: float) -> Sweep:
+    """A sysid event's table, every key checked against the firmware's SID_* ranges
+    (:func:`firmware_model.params.sysid_specs`) and the flight's duration."""
+    from firmware_model.control.chirp import Chirp
+    from firmware_model.control.sysid import START_DELAY_S
+    from firmware_model.params import sysid_specs
+
+    _check_keys(e, {*SWEEP_KEYS, "unit"}, w)
+    spec = {s.name: s for s in sysid_specs()}
+    t0 = _num(e, "time_s", w, nonneg=True)
+    axis = e.get("axis")
+    if axis not in AXES:
+        raise ScenarioError(f"'{w}axis' of a sysid event must be pitch or roll, got {inputs.short(axis)}")
+    inj = inputs.choice(e, "injection", f"{w}injection", SYSID_INJECTIONS, error=ScenarioError)
+    mag = _num(e, "magnitude", w, positive=True)
+    unit = e.get("unit")
+    if unit is not None:
+        if inj != "rate" or unit not in ("rad/s", "deg/s"):
+            raise ScenarioError(f"'{w}unit' must be rad/s or deg/s, and only with injection = \"rate\"")
+        mag *= _UNITS[unit]
+    if inj == "rate" and math.degrees(mag) > spec["SID_MAGNITUDE"].hi:
+        raise ScenarioError(
+            f"'{w}magnitude' = {mag:g} rad/s is beyond SID_MAGNITUDE's {spec['SID_MAGNITUDE'].hi:g} deg/s"
+        )
+    if inj == "actuator" and mag > 1.0:
+        raise ScenarioError(f"'{w}magnitude' = {mag:g} is beyond the actuator range (at most 1, normalized)")
+    vals = {}
+    for key, name in (
+        ("f_start_hz", "SID_F_START_HZ"),
+        ("f_stop_hz", "SID_F_STOP_HZ"),
+        ("fade_in_s", "SID_T_FADE_IN"),
+        ("record_s", "SID_T_REC"),
+        ("fade_out_s", "SID_T_FADE_OUT"),
+    ):
+        sp = spec[name]
+        vals[key] = _num(e, key, w, lo=sp.lo, hi=sp.hi)
+    if vals["f_stop_hz"] <= vals["f_start_hz"]:
+        raise ScenarioError(f"'{w}f_stop_hz' = {vals['f_stop_hz']:g} must be above f_start_hz = {vals['f_start_hz']:g}")
+    why = Chirp.ardupilot(
+        mag, vals["f_start_hz"], vals["f_stop_hz"], vals["fade_in_s"], vals["record_s"], vals["fade_out_s"]
+    ).problem()
+    if why:
+        raise ScenarioError(f"'{w}record_s': {why}")
+    if vals["fade_in_s"] + vals["fade_out_s"] > vals["record_s"]:
+        raise ScenarioError(f"'{w}fade_in_s' + fade_out_s is longer than record_s = {vals['record_s']:g} s")
+    end = t0 + START_DELAY_S + vals["record_s"]
+    if end > duration:
+        raise ScenarioError(
+            f"'{w}record_s': the chirp ends at {end:g} s (time_s + {START_DELAY_S:g} s start delay + record_s), "
+            f"after scenario.duration_s = {duration:g}"
+        )
+    return Sweep(t0, axis, inj, mag, **vals)
+
+
+@dataclass(frozen=True)
 class AxisPerturbation:
     delta: tuple[float, float, float] | None = None
     wn_pct: float = 0.0
@@ -140,6 +230,8 @@ class Scenario:
     source: str = ""
     #: the ``[requirements]`` table as written (None: the file has none); validated at parse time
     requirements_table: dict | None = None
+    #: the ``kind = "sysid"`` events, in time order (not among :attr:`events`)
+    sweeps: tuple[Sweep, ...] = ()
 
     def setpoint_events(self, axis: str) -> list[Event]:
         return [e for e in self.events if e.axis == axis and e.kind in SETPOINT_KINDS]
@@ -241,12 +333,16 @@ def parse_scenario(data: dict, source: str = "<dict>") -> Scenario:
     if not isinstance(evs_raw, list):
         raise ScenarioError("'events' must be an array of tables ([[events]])")
     events: list[Event] = []
+    sweeps: list[Sweep] = []
     for i, e in enumerate(evs_raw):
         w = f"events[{i}]."
         if not isinstance(e, dict):
             raise ScenarioError(f"'events[{i}]' must be a table")
+        if e.get("kind") == SYSID_KIND:
+            sweeps.append(_sweep(e, w, duration))
+            continue
         _check_keys(e, {"time_s", "axis", "kind", "amplitude", "unit", "width_s", "duration_s", "bandwidth_rad_s"}, w)
-        kind = inputs.choice(e, "kind", f"{w}kind", KINDS, error=ScenarioError)
+        kind = inputs.choice(e, "kind", f"{w}kind", (*KINDS, SYSID_KIND), error=ScenarioError)
         t0 = _num(e, "time_s", w, nonneg=True)
         if t0 >= duration:
             raise ScenarioError(f"'{w}time_s' = {t0} is not before scenario.duration_s = {duration}")
@@ -306,7 +402,23 @@ def parse_scenario(data: dict, source: str = "<dict>") -> Scenario:
         perturbation=pert,
         source=source,
         requirements_table=req_tbl,
+        sweeps=tuple(_check_sweeps(sweeps)),
     )
+
+
+def _check_sweeps(sweeps: list[Sweep]) -> list[Sweep]:
+    """Sweeps in time order; one at a time (the firmware refuses a second while one is on)."""
+    from firmware_model.control.chirp import DWELL_PERIODS
+    from firmware_model.control.sysid import START_DELAY_S
+
+    sweeps.sort(key=lambda s: s.time_s)
+    for a, b in zip(sweeps, sweeps[1:], strict=False):
+        end = a.time_s + START_DELAY_S + a.fade_in_s + DWELL_PERIODS / a.f_start_hz + a.record_s + a.fade_out_s
+        if b.time_s <= end:
+            raise ScenarioError(
+                f"the sysid event at {b.time_s:g} s starts before the one at {a.time_s:g} s has ended ({end:g} s)"
+            )
+    return sweeps
 
 
 def scenario_text(path_or_name: str | Path | None = None) -> tuple[str, str]:

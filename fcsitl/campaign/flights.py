@@ -30,7 +30,15 @@ from ..airframe import Airframe, parse_airframe
 from ..errors import AirframeError
 from ..plant.batch import BatchPlantParams, coupled_plant_params, lft_plant_params
 from ..plant.core import flight_tables, time_usec
-from ..scenario import AxisPerturbation, Scenario, ScenarioError, n_cycles, parse_scenario, setpoint_table
+from ..scenario import (
+    SWEEP_KEYS,
+    AxisPerturbation,
+    Scenario,
+    ScenarioError,
+    n_cycles,
+    parse_scenario,
+    setpoint_table,
+)
 from .params import CampaignError, Param
 
 GUST_KINDS = ("gust", "turbulence")
@@ -56,6 +64,8 @@ def scenario_to_dict(scn: Scenario) -> dict:
         if e.kind == "turbulence":
             d["bandwidth_rad_s"] = e.bandwidth_rad_s
         events.append(d)
+    for sw in scn.sweeps:  # the sysid events (scenario.SWEEP_KEYS)
+        events.append({"kind": "sysid", **{k: getattr(sw, k) for k in SWEEP_KEYS if k != "kind"}})
     d = {
         "scenario": {"name": scn.name, "description": scn.description, "duration_s": scn.duration_s, "mode": scn.mode},
         "noise": {"gyro_std_rad_s": scn.gyro_std_rad_s, "gyro_bias_rad_s": dict(scn.gyro_bias_rad_s)},

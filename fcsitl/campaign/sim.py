@@ -42,6 +42,7 @@ from ..plant.batch import batch_plant
 from ..plant.core import COLUMNS, G, setpoint_frame, time_usec
 from ..requirements import MetricAccumulator, scenario_windows
 from ..stability import LoopSpec, axis_radii, linear_growth_rate
+from ..sysid_sweep import injection_table
 from .flights import BatchInputs
 
 F32 = np.float32
@@ -211,6 +212,8 @@ def _fly(
     dbuf = np.zeros((B, 2, N))
     tol = contract.QUAT_NORM_TOL
     needs_att = attitude_mode or chain.needs_attitude
+    # the scenario's sysid sweeps: the firmware's SysID injection per cycle (fcsitl.sysid_sweep)
+    inject = injection_table(scn, rate_hz, t_s) if scn.sweeps else None
 
     def flush(j: int) -> None:
         att_true = np.stack(_plant_attitude(np.moveaxis(qbuf[:j], 1, 0)), axis=1)  # (j, 2, N)
@@ -253,6 +256,9 @@ def _fly(
                 have_rate |= gok if gok is not None else True
             else:
                 valid = None if gok is None and have_rate.all() else (gok if gok is not None else True) & have_rate
+                if inject is not None:
+                    chain.inject_rate[0], chain.inject_rate[1] = inject[k, 0]
+                    chain.inject_u[0], chain.inject_u[1] = inject[k, 1]
                 u = chain.step(mode, sp_att[k], sp_rate[k], rate_meas, att_meas, valid=valid)
                 if gok is None:
                     have_rate[:] = True

@@ -30,6 +30,7 @@ COMMANDS = (
     "analyze",
     "reproduce",
     "reduce",
+    "identify",
     "sitl",
     "campaign",
     "plant",

@@ -30,12 +30,13 @@ from dataclasses import dataclass, field
 
 from firmware_model.link import contract, fastpath, signing
 from firmware_model.link import dronecan_codec as dc
-from firmware_model.link.contract import mavlink
 from firmware_model.rtsched import DEFAULT_PRIORITY, RealtimeScheduling
 
+from ..sysid_sweep import entry_cycle
 from . import mavfast as mf
 from . import protocol
 from .core import FlightCore, write_csv
+from .gcs_side import GcsSide
 from .protocol import EXIT_ARM_TIMEOUT, EXIT_FIRMWARE_LOST, EXIT_NO_FIRMWARE, EXIT_OK
 
 TLOG_TS = struct.Struct(">Q")
@@ -145,97 +146,6 @@ class LinkStats:
         return d
 
 
-class GcsSide:
-    """The simulator's own ground-station socket to the firmware's GCS port.
-
-    Used for the scenario setpoints while the firmware takes ``SET_ATTITUDE_TARGET`` only from
-    ground stations: the setpoint goes in one datagram with a ``PARAM_REQUEST_READ`` (index 0),
-    and the simulator waits for the ``PARAM_VALUE`` answer before it sends the cycle's
-    ``HIL_SENSOR`` - the firmware handles a datagram's messages in order, so the setpoint is in
-    place for exactly that cycle (deterministic in lockstep).
-    """
-
-    def __init__(self, addr: tuple[str, int], bind_host: str = contract.HOST, key: bytes | None = None):
-        self.addr = addr
-        self.sock = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
-        self.sock.bind((bind_host, 0))
-        self.sock.connect(addr)
-        self.address = self.sock.getsockname()  #: this side's (host, port), as the firmware sees it
-        self.framer = mf.Framer(contract.GCS_SYSID, contract.SIM_COMPID)
-        self.mav = mavlink.MAVLink(None, srcSystem=contract.GCS_SYSID, srcComponent=contract.SIM_COMPID)
-        self.mav.robust_parsing = True
-        self.parser = signing.SecureMAVLink(None)
-        self.parser.robust_parsing = True
-        self.signer = None
-        if key is not None:  # sign what goes out (one clock for every frame), take only what is signed
-            signing.setup_receiver(self.parser, key)
-            self.signer = fastpath.FrameSigner(hashlib.sha256(key), signing.now_timestamp)
-
-    def _pack(self, msg) -> bytes:
-        raw = msg.pack(self.mav)
-        return raw if self.signer is None else self.signer.sign(raw)
-
-    def close(self) -> None:
-        self.sock.close()
-
-    def _send(self, data: bytes) -> None:
-        try:
-            self.sock.send(data)
-        except ConnectionRefusedError:
-            pass
-
-    def _wait(self, pred, timeout: float):
-        deadline = time.perf_counter() + timeout
-        while True:
-            rem = deadline - time.perf_counter()
-            if rem <= 0:
-                return None
-            r, _, _ = select.select((self.sock,), (), (), rem)
-            if not r:
-                return None
-            try:
-                data = self.sock.recv(65536)
-            except ConnectionRefusedError:
-                continue
-            for m in self.parser.parse_buffer(data) or ():
-                if pred(m):
-                    return m
-
-    def barrier_request(self) -> bytes:
-        msg = self.mav.param_request_read_encode(contract.FIRMWARE_SYSID, contract.FIRMWARE_COMPID, b"", 0)
-        return self._pack(msg)
-
-    def send_setpoint(self, frame: bytes, tries: int = 10, timeout: float = 0.2) -> bool:
-        """Send a setpoint frame and wait until the firmware has handled it."""
-        for _ in range(tries):
-            req = self.barrier_request()  # signed afresh on every try (a re-sent frame is a replay)
-            self._send((frame if self.signer is None else self.signer.sign(frame)) + req)
-            if self._wait(lambda m: m.get_type() == "PARAM_VALUE" and m.param_index == 0, timeout) is not None:
-                return True
-        return False
-
-    def armed(self, timeout: float = 0.05) -> bool | None:
-        """Ask for a HEARTBEAT (MAV_CMD_REQUEST_MESSAGE); its armed flag, or None without answer."""
-        msg = self.mav.command_long_encode(
-            contract.FIRMWARE_SYSID,
-            contract.FIRMWARE_COMPID,
-            mavlink.MAV_CMD_REQUEST_MESSAGE,
-            0,
-            mavlink.MAVLINK_MSG_ID_HEARTBEAT,
-            0,
-            0,
-            0,
-            0,
-            0,
-            0,
-        )
-        self._send(self._pack(msg))
-        hb = self._wait(lambda m: m.get_type() == "HEARTBEAT" and m.get_srcSystem() == contract.FIRMWARE_SYSID, timeout)
-        if hb is None:
-            return None
-        return bool(hb.base_mode & contract.MODE_ARMED)
-
-
 class ServoLink:
     """A :class:`~fcsitl.plant.can_servo.ServoBusNode` with its bus and the run's CAN options."""
 
@@ -285,6 +195,8 @@ class Simulator:
             raise ValueError(f"setpoint_link must be 'gcs' or 'hil', got {cfg.setpoint_link!r}")
         if cfg.setpoint_link == "gcs" and cfg.firmware_gcs is None:
             raise ValueError("setpoints over the GCS link need the firmware's GCS address")
+        if core.scenario.sweeps and cfg.firmware_gcs is None:
+            raise ValueError("a sysid event needs the firmware's GCS address (the SysID mode is a GCS command)")
         self.core = core
         self.cfg = cfg
         self.stats = LinkStats()
@@ -297,6 +209,8 @@ class Simulator:
         self.sock.connect(cfg.firmware)  # only the firmware's datagrams are received
         self.address = self.sock.getsockname()
         self.gcs = GcsSide(cfg.firmware_gcs, cfg.bind[0], cfg.signing_key) if cfg.firmware_gcs else None
+        #: cycle -> the sysid event that starts there (sent over the GCS link before its sensor)
+        self.sweeps = {entry_cycle(sw, core.rate_hz): sw for sw in core.scenario.sweeps}
         key = cfg.signing_key
         self._signer = fastpath.FrameSigner(hashlib.sha256(key), signing.now_timestamp) if key else None
         self._verify_hash = hashlib.sha256(key) if key else None
@@ -484,6 +398,9 @@ class Simulator:
 
         None when the firmware did not confirm the setpoint (the flight must end)."""
         sp, frames = self.core.packets(k)
+        sweep = self.sweeps.get(k)
+        if sweep is not None and self.gcs is not None and not self.gcs.start_sweep(sweep):
+            return None  # the firmware did not confirm the SysID mode: the flight must end
         if sp is not None:
             self.stats.setpoints_sent += 1
             if self.gcs is not None and self.cfg.setpoint_link == "gcs":

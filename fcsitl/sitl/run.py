@@ -56,6 +56,7 @@ from firmware_model.link import contract
 from ..plant import protocol
 from ..plant.protocol import parse_status_line
 from ..scenario import Scenario
+from ..sysid_sweep import planned_sweep_params
 from . import handshake, outputs, processes, summary, verdict
 from .can_options import can_arguments, free_udp_port
 from .gcs_link import TLOG_TS, GcsLink  # noqa: F401 - TLOG_TS re-exported: the .tlog stamp format
@@ -447,6 +448,7 @@ class SitlRun:
             run_plan=verdict.RunPlan(
                 setpoint_link=opts.setpoint_link,
                 planned_servo_failsafe=opts.can_status_off_after is not None,
+                planned_params=planned_sweep_params(self.scn),  # a sysid event's SID_* parameters
             ),
             pstats=pstats,
             fstats=fstats,

@@ -28,7 +28,7 @@ from __future__ import annotations
 
 import math
 from collections.abc import Iterable, Mapping
-from dataclasses import dataclass, replace
+from dataclasses import dataclass, field, replace
 
 import numpy as np
 
@@ -224,6 +224,9 @@ class RunPlan:
 
     setpoint_link: str = "hil"
     planned_servo_failsafe: bool = False
+    #: parameter -> changes the run itself makes while armed (a scenario's sysid events set the
+    #: SID_* parameters once each, :mod:`fcsitl.sysid_sweep`); only changes beyond these interfere
+    planned_params: Mapping[str, int] = field(default_factory=dict)
 
 
 def _planned_setpoint_sources(plan: RunPlan, pstats: Mapping, fstats: Mapping) -> set[str]:
@@ -283,7 +286,11 @@ def interference(plan: RunPlan, pstats: Mapping, fstats: Mapping) -> list[dict]:
                     + ", ".join(f"{v} from {k}" for k, v in sorted(foreign.items())),
                 }
             )
-    changed = {k: v for k, v in (fstats.get("params_set_armed") or {}).items() if k not in STREAM_RATE_PARAMS}
+    changed = {
+        k: v - plan.planned_params.get(k, 0)
+        for k, v in (fstats.get("params_set_armed") or {}).items()
+        if k not in STREAM_RATE_PARAMS and v > plan.planned_params.get(k, 0)
+    }
     if changed:
         found.append(
             {

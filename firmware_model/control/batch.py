@@ -229,6 +229,10 @@ class BatchControlChain:
         self._mode: NDArray[np.int64] = np.full(n_flights, -1, dtype=np.int64)
         self._all_active = False
         self._last_mode = -1
+        #: the SysID mode's injection per axis (roll, pitch), shared by the flights: added to the
+        #: rate command [rad/s] and to the controller output before the saturation (ControlChain's)
+        self.inject_rate = [0.0, 0.0]
+        self.inject_u = [0.0, 0.0]
 
     @property
     def needs_attitude(self) -> bool:
@@ -302,6 +306,8 @@ class BatchControlChain:
                 ac = self._int_att[i].copy()
                 nxt = ac + rc * self.dt
                 self._int_att[i] = nxt if valid is None else np.where(valid, nxt, ac)
+            if self.inject_rate[i]:
+                rc = rc + self.inject_rate[i]
             if valid is None:
                 self.att_cmd[i] = ac
                 self.rate_cmd[i] = rc
@@ -325,7 +331,11 @@ class BatchControlChain:
                 s[4] = ac  # attitude_cmd
             if used[5]:
                 s[5] = att[i]  # attitude
-            self.u[i] = c.step(s, valid)
+            u = c.step(s, valid)
+            du = self.inject_u[i]
+            if du:
+                u = c.ctrl.saturate(u + du) if valid is None else np.where(valid, c.ctrl.saturate(u + du), u)
+            self.u[i] = u
         return self.u
 
 

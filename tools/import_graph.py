@@ -9,7 +9,12 @@ functions count like top-level ones: a lazy import is still a dependency.
 
 A cycle is a strongly connected group of two or more rooms (one room importing itself is just
 the room's own modules using each other). ``--level module`` draws and checks single modules
-instead.
+instead (CI checks both levels: tests/test_import_graph.py).
+
+``--private`` lists every ``_private`` name used across modules: ``from mod import _name`` and
+``mod._name`` where ``mod`` is a project module bound by an import, in the packages and in
+``tests/`` and ``tools/`` (a private *module*, such as ``fcsitl/_version.py``, is not a name;
+dunder names are not private). With ``--check`` any such use fails.
 
 Usage::
 
@@ -20,6 +25,8 @@ Usage::
     python tools/import_graph.py --json
     python tools/import_graph.py --write-docs    # docs/architecture.md's graph and its PNG
     python tools/import_graph.py --package firmware_model --level module --check
+    python tools/import_graph.py --level module --check   # no cycle between single modules
+    python tools/import_graph.py --private --check       # no _private name used across modules
 """
 
 from __future__ import annotations
@@ -34,6 +41,8 @@ from pathlib import Path
 
 ROOT = Path(__file__).resolve().parent.parent
 PACKAGES = ("fcsitl", "firmware_model")
+#: folders outside the packages whose files are checked as importers by :func:`private_uses`
+IMPORTER_DIRS = ("tests", "tools")
 
 
 @dataclass
@@ -72,6 +81,17 @@ def _is_package(name: str, files: Mapping[str, Path]) -> bool:
     return f is not None and f.name == "__init__.py"
 
 
+def _import_target(node: ast.ImportFrom, pkg: str) -> str:
+    """The absolute module an ``ImportFrom`` reads from (``pkg``: the importer's package)."""
+    if not node.level:
+        return node.module or ""
+    base_parts = pkg.split(".")
+    if node.level > 1:
+        base_parts = base_parts[: len(base_parts) - (node.level - 1)]
+    base = ".".join(base_parts)
+    return f"{base}.{node.module}" if node.module else base
+
+
 def imported_modules(name: str, path: Path, files: Mapping[str, Path]) -> list[tuple[str, int]]:
     """The project modules ``name`` (file ``path``) imports, with the line of each import."""
     tree = ast.parse(path.read_text(encoding="utf-8"), filename=str(path))
@@ -91,20 +111,66 @@ def imported_modules(name: str, path: Path, files: Mapping[str, Path]) -> list[t
                 if m:
                     found.append((m, node.lineno))
         elif isinstance(node, ast.ImportFrom):
-            if node.level:
-                base_parts = pkg.split(".")
-                if node.level > 1:
-                    base_parts = base_parts[: len(base_parts) - (node.level - 1)]
-                base = ".".join(base_parts)
-                target = f"{base}.{node.module}" if node.module else base
-            else:
-                target = node.module or ""
+            target = _import_target(node, pkg)
             for a in node.names:
                 sub = f"{target}.{a.name}"
                 m = sub if sub in files else known(target)  # ``from pkg import submodule``
                 if m:
                     found.append((m, node.lineno))
     return found
+
+
+def _is_private(name: str) -> bool:
+    return name.startswith("_") and not (name.startswith("__") and name.endswith("__"))
+
+
+def private_uses(
+    root: Path = ROOT, packages: Iterable[str] = PACKAGES, importer_dirs: Iterable[str] = IMPORTER_DIRS
+) -> list[str]:
+    """Every use of a project module's ``_private`` name from another file, as ``file:line: module._name``.
+
+    Two forms: ``from mod import _name`` (``_name`` not itself a module) and ``alias._name`` where
+    ``alias`` is bound to a project module by an import in the same file (``import mod as alias``,
+    ``from pkg import mod``). Attributes of objects (``self._x``) are not module names.
+    """
+    files = module_files(root, packages)
+    found: list[str] = []
+    sources = [f for pkg in packages for f in sorted((root / pkg).rglob("*.py"))]
+    sources += [f for d in importer_dirs if (root / d).is_dir() for f in sorted((root / d).rglob("*.py"))]
+    for path in sources:
+        parts = list(path.relative_to(root).with_suffix("").parts)
+        is_pkg = parts[-1] == "__init__"
+        if is_pkg:
+            parts = parts[:-1]
+        name = ".".join(parts)
+        pkg = name if is_pkg else name.rpartition(".")[0]
+        tree = ast.parse(path.read_text(encoding="utf-8"), filename=str(path))
+        aliases: dict[str, str] = {}  # local name -> project module
+        site = str(path.relative_to(root))
+        for node in ast.walk(tree):
+            if isinstance(node, ast.Import):
+                for a in node.names:
+                    if a.name in files:
+                        aliases[a.asname or a.name.split(".")[0]] = a.name if a.asname else a.name.split(".")[0]
+            elif isinstance(node, ast.ImportFrom):
+                target = _import_target(node, pkg)
+                for a in node.names:
+                    sub = f"{target}.{a.name}"
+                    if sub in files:
+                        aliases[a.asname or a.name] = sub
+                    elif target in files and target != name and _is_private(a.name):
+                        found.append(f"{site}:{node.lineno}: {target}.{a.name}")
+        for node in ast.walk(tree):
+            if (
+                isinstance(node, ast.Attribute)
+                and isinstance(node.value, ast.Name)
+                and node.value.id in aliases
+                and aliases[node.value.id] != name
+                and _is_private(node.attr)
+                and f"{aliases[node.value.id]}.{node.attr}" not in files
+            ):
+                found.append(f"{site}:{node.lineno}: {aliases[node.value.id]}.{node.attr}")
+    return sorted(set(found))
 
 
 def room_of(module: str, level: str) -> str:
@@ -356,7 +422,8 @@ def main(argv: list[str] | None = None) -> int:
     )
     p.add_argument("--package", action="append", help="package to read (default: fcsitl and firmware_model)")
     p.add_argument("--level", choices=("folder", "module"), default="folder", help="rooms: folders or modules")
-    p.add_argument("--check", action="store_true", help="exit 1 when there is a cycle")
+    p.add_argument("--check", action="store_true", help="exit 1 when there is a cycle (or, with --private, a use)")
+    p.add_argument("--private", action="store_true", help="list _private names used across modules")
     p.add_argument("--mermaid", action="store_true", help="print a mermaid flowchart")
     p.add_argument("--png", metavar="PATH", help="draw the graph into a PNG")
     p.add_argument("--json", action="store_true", help="print nodes, edges and cycles as JSON")
@@ -372,6 +439,12 @@ def main(argv: list[str] | None = None) -> int:
         if not (ROOT / pkg / "__init__.py").is_file():
             print(f"import_graph: error: --package {pkg}: no package {pkg}/ in the project", file=sys.stderr)
             return 2
+    if args.private:
+        uses = private_uses(ROOT, pkgs)
+        for u in uses:
+            print(u)
+        print(f"{len(uses)} _private name(s) used across modules" if uses else "no _private name used across modules")
+        return 1 if args.check and uses else 0
     g = build_graph(ROOT, pkgs, args.level)
     cyc = cycles(g)
     if args.json:

@@ -117,7 +117,7 @@ def coefficient_errors(K: ct.StateSpace, num_ref, den_ref) -> list[dict]:
     return rows
 
 
-def _row(method, axis, quantity, ours, *, ref_key=None, tol=None, note=None, thesis=None, source=None):
+def comparison_row(method, axis, quantity, ours, *, ref_key=None, tol=None, note=None, thesis=None, source=None):
     ref = REFERENCE.get((method, ref_key or quantity))
     if thesis is None and ref:
         thesis = ref.get(axis)
@@ -295,7 +295,7 @@ def reproduce(
     for method, axis in tasks:
         out, res, reason = done[method, axis]
         if out is None:
-            rows.append(_row(method, axis, "design", None, note=f"not run: {reason}"))
+            rows.append(comparison_row(method, axis, "design", None, note=f"not run: {reason}"))
             continue
         out = dataclasses.replace(out, K=ct.ss(*out.K)) if isinstance(out.K, tuple) else out
         results[(method, axis)] = {"outcome": out, "analysis": res}
@@ -314,7 +314,7 @@ def _rows_for(method, axis, out, res) -> list[dict]:
     f = out.figures
     if method == "hinf":
         rows.append(
-            _row(
+            comparison_row(
                 method,
                 axis,
                 "gamma (controller)",
@@ -324,11 +324,13 @@ def _rows_for(method, axis, out, res) -> list[dict]:
                 note="gamma",
             )
         )
-        rows.append(_row(method, axis, "gamma optimal", f["gamma_opt"], note="not printed in the thesis"))
-        rows.append(_row(method, axis, "NP peak", res["np_peak"]["peak"], ref_key="np_peak"))
+        rows.append(comparison_row(method, axis, "gamma optimal", f["gamma_opt"], note="not printed in the thesis"))
+        rows.append(comparison_row(method, axis, "NP peak", res["np_peak"]["peak"], ref_key="np_peak"))
     if method == "lsdp":
-        rows.append(_row(method, axis, "emax", f["emax"], ref_key="emax", note="w1_gain" if axis == "pitch" else None))
-        rows.append(_row(method, axis, "NP peak (Wp, Wu)", res["np_peak"]["peak"], note="lsdp_np"))
+        rows.append(
+            comparison_row(method, axis, "emax", f["emax"], ref_key="emax", note="w1_gain" if axis == "pitch" else None)
+        )
+        rows.append(comparison_row(method, axis, "NP peak (Wp, Wu)", res["np_peak"]["peak"], note="lsdp_np"))
     if (method, axis) in CONTROLLERS:
         num, den, src = CONTROLLERS[(method, axis)]
         errs = coefficient_errors(out.K, num, den)
@@ -337,7 +339,7 @@ def _rows_for(method, axis, out, res) -> list[dict]:
             typo = "num s^2"
         worst = max((e for e in errs if e["coef"] != typo), key=lambda e: e["rel_err"])
         rows.append(
-            _row(
+            comparison_row(
                 method,
                 axis,
                 f"controller coefficients ({src}), max rel. error",
@@ -353,11 +355,11 @@ def _rows_for(method, axis, out, res) -> list[dict]:
     if "rs" in res:
         rs = res["rs"]
         key = {"hinf": "grid_rs", "lsdp": "lsdp_rs", "mu": "mu_synthesis"}.get(method)
-        rows.append(_row(method, axis, "RS µ peak", rs.get("upper"), ref_key="rs_mu", note=key))
+        rows.append(comparison_row(method, axis, "RS µ peak", rs.get("upper"), ref_key="rs_mu", note=key))
         rows[-1]["evidence"] = _rs_evidence(rs)
         if "margin" in rs:
             rows.append(
-                _row(
+                comparison_row(
                     method,
                     axis,
                     "RS margin (robstab) = 1/µ",
@@ -372,14 +374,14 @@ def _rows_for(method, axis, out, res) -> list[dict]:
             f"(peak refined to 1e-5 in ω; gap {_fmt(rp.get('gap'))})"
         )
         key = {"hinf": "grid_rs", "mu": "mu_synthesis"}.get(method)
-        rows.append(_row(method, axis, "RP µ peak", rp.get("upper"), ref_key="rp_mu", note=key))
+        rows.append(comparison_row(method, axis, "RP µ peak", rp.get("upper"), ref_key="rp_mu", note=key))
         rows[-1]["evidence"] = ev
     if method == "mu":
-        rows.append(_row(method, axis, "controller order", f.get("order"), ref_key="order"))
+        rows.append(comparison_row(method, axis, "controller order", f.get("order"), ref_key="order"))
         if "rp" in res:
             ok = bool(res["rp"]["upper"] < 1.0)
             rows.append(
-                _row(
+                comparison_row(
                     method,
                     axis,
                     "robust performance achieved (RP µ upper bound < 1)",
@@ -391,12 +393,18 @@ def _rows_for(method, axis, out, res) -> list[dict]:
             rows[-1]["status"] = "match" if ok else "differs"
     if res["kind"] == "di":
         rows.append(
-            _row(method, axis, "attitude settling (2 %) [s]", res["step"]["settling_time_s"], ref_key="settling_time_s")
+            comparison_row(
+                method, axis, "attitude settling (2 %) [s]", res["step"]["settling_time_s"], ref_key="settling_time_s"
+            )
         )
-        rows.append(_row(method, axis, "attitude overshoot [%]", res["step"]["overshoot_pct"], ref_key="overshoot_pct"))
+        rows.append(
+            comparison_row(
+                method, axis, "attitude overshoot [%]", res["step"]["overshoot_pct"], ref_key="overshoot_pct"
+            )
+        )
         p = res["perturbed"]
         rows.append(
-            _row(
+            comparison_row(
                 method,
                 axis,
                 f"overshoot with wn {p['wn_pct']:+.0f} %, ζ {p['zeta_pct']:+.0f} % [%]",
@@ -405,7 +413,7 @@ def _rows_for(method, axis, out, res) -> list[dict]:
             )
         )
         rows.append(
-            _row(
+            comparison_row(
                 method,
                 axis,
                 "rate tracking error, perturbed [rad/s per rad]",
@@ -415,7 +423,7 @@ def _rows_for(method, axis, out, res) -> list[dict]:
         )
         dd = res["disturbance_drift"]
         rows.append(
-            _row(
+            comparison_row(
                 method,
                 axis,
                 "0.1 rate-disturbance step: attitude drift [rad/s]",
@@ -424,16 +432,16 @@ def _rows_for(method, axis, out, res) -> list[dict]:
             )
         )
     else:
-        rows.append(_row(method, axis, "step overshoot, nominal [%]", res["step"]["overshoot_pct"]))
-        rows.append(_row(method, axis, "step settling (2 %), nominal [s]", res["step"]["settling_time_s"]))
+        rows.append(comparison_row(method, axis, "step overshoot, nominal [%]", res["step"]["overshoot_pct"]))
+        rows.append(comparison_row(method, axis, "step settling (2 %), nominal [s]", res["step"]["settling_time_s"]))
         fam = res["family"]
         rows.append(
-            _row(
+            comparison_row(
                 method, axis, "step overshoot, worst of family [%]", fam["worst_overshoot_pct"], ref_key="overshoot_pct"
             )
         )
         rows.append(
-            _row(
+            comparison_row(
                 method,
                 axis,
                 "step settling, worst of family [s]",
@@ -442,7 +450,7 @@ def _rows_for(method, axis, out, res) -> list[dict]:
             )
         )
         rows.append(
-            _row(
+            comparison_row(
                 method,
                 axis,
                 "family all stable",
@@ -453,7 +461,7 @@ def _rows_for(method, axis, out, res) -> list[dict]:
         )
         rows[-1]["status"] = "match" if fam["all_stable"] else "differs"
         rows.append(
-            _row(
+            comparison_row(
                 method,
                 axis,
                 "0.1 disturbance recovery (2 %) [s]",

@@ -153,15 +153,15 @@ def test_coefficient_errors_of_a_known_transfer_function():
 
 
 def test_rows_compare_with_the_thesis_reference():
-    """reproduce._row: status from the shared thesis reference and its tolerance (match within it,
+    """reproduce.comparison_row: status from the shared thesis reference and its tolerance (match within it,
     differs outside), 'reported' without a tolerance; plain_arrays unwraps array subclasses."""
     ref = REFERENCE[("hinf", "np_peak")]
-    ok = reproduce._row("hinf", "pitch", "NP peak", ref["pitch"] * (1 + 0.5 * ref["rtol"]), ref_key="np_peak")
+    ok = reproduce.comparison_row("hinf", "pitch", "NP peak", ref["pitch"] * (1 + 0.5 * ref["rtol"]), ref_key="np_peak")
     assert ok["status"] == "match" and ok["thesis"] == ref["pitch"] and ok["tolerance"] == ref["rtol"]
     assert ok["rel_diff"] == pytest.approx(0.5 * ref["rtol"])
-    bad = reproduce._row("hinf", "pitch", "NP peak", ref["pitch"] * (1 + 2 * ref["rtol"]), ref_key="np_peak")
+    bad = reproduce.comparison_row("hinf", "pitch", "NP peak", ref["pitch"] * (1 + 2 * ref["rtol"]), ref_key="np_peak")
     assert bad["status"] == "differs"
-    assert reproduce._row("hinf", "pitch", "gamma optimal", 1.1)["status"] == "reported"
+    assert reproduce.comparison_row("hinf", "pitch", "gamma optimal", 1.1)["status"] == "reported"
     sub = np.ma.masked_array([1.0, 2.0])
     out = reproduce.plain_arrays({"a": [sub, (sub,)], "b": 3})
     assert type(out["a"][0]) is np.ndarray and type(out["a"][1][0]) is np.ndarray and out["b"] == 3
@@ -171,9 +171,9 @@ def test_markdown_of_a_hand_made_report():
     """reproduce.markdown: one table line per row (∞ and missing values readable), every note as
     a section, the row's note linked to it."""
     rows = [
-        reproduce._row("hinf", "pitch", "NP peak", 0.97, ref_key="np_peak", note="gamma"),
-        reproduce._row("lsdp", "roll", "emax", math.inf, ref_key="emax"),
-        reproduce._row("di", "pitch", "order", None),
+        reproduce.comparison_row("hinf", "pitch", "NP peak", 0.97, ref_key="np_peak", note="gamma"),
+        reproduce.comparison_row("lsdp", "roll", "emax", math.inf, ref_key="emax"),
+        reproduce.comparison_row("di", "pitch", "order", None),
     ]
     rep = {"rows": rows, "results": {}, "airframe": "joker3", "notes": {"gamma": "why γ differs"}}
     md = reproduce.markdown(rep, command="fcsitl reproduce --quick")

@@ -139,8 +139,8 @@ def test_as_flown_servo_variant_and_its_figure(af, pi_ctrl, tmp_path):
 
 
 def test_family_curve_labels_name_their_corner():
-    assert plots._corner({"wn_pct": 0.0, "zeta_pct": 0.0}) == "nominal"
-    assert plots._corner({"wn_pct": -30.0, "zeta_pct": 25.0}) == "wn -30 %, ζ +25 %"
+    assert plots.corner_label({"wn_pct": 0.0, "zeta_pct": 0.0}) == "nominal"
+    assert plots.corner_label({"wn_pct": -30.0, "zeta_pct": 25.0}) == "wn -30 %, ζ +25 %"
 
 
 def test_coefficient_errors_of_a_known_transfer_function():

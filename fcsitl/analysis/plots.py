@@ -33,7 +33,7 @@ def plot_sensitivity(result: dict, title: str, path) -> Path:
         return _save(fig, path)
 
 
-def _corner(f: dict) -> str:
+def corner_label(f: dict) -> str:
     """The label of one member of the perturbed family: which corner of the (wn, ζ) box it is."""
     if f["wn_pct"] == 0 and f["zeta_pct"] == 0:
         return "nominal"
@@ -60,11 +60,11 @@ def plot_step_family(
             style = (
                 {"color": "k", "lw": 2.0, "zorder": 3} if nominal else {"color": colors(i % 10), "lw": 0.9, "zorder": 1}
             )
-            ax.plot(f["t"], f["y"], label=_corner(f), **style)
+            ax.plot(f["t"], f["y"], label=corner_label(f), **style)
             axu.plot(f["t"], step_amplitude * np.asarray(f["u"]), **style)
         unstable = [f for f in c["family"] if not f["stable"]]
         ax.set_ylabel("rate / step [-]")
-        note = "; unstable, not drawn: " + "; ".join(_corner(f) for f in unstable) if unstable else ""
+        note = "; unstable, not drawn: " + "; ".join(corner_label(f) for f in unstable) if unstable else ""
         fs.title(ax, f"{title}\nfamily wn ±30 %, ζ ±25 %{note}")
         fs.legend(ax, ncol=2)
         if limits is not None:

@@ -152,29 +152,29 @@ def test_bisection_scenario_is_the_small_doublet_on_the_design_model():
 
 
 def test_subset_keeps_every_failure_and_caps_the_passes():
-    """figures._subset: few flights are all drawn; many are capped, failures first (up to half)."""
+    """figures.scatter_subset: few flights are all drawn; many are capped, failures first (up to half)."""
     rng = np.random.default_rng(0)
     ok = np.ones(100, bool)
     ok[[3, 50, 97]] = False
-    assert np.array_equal(figures._subset(ok, rng, cap=200), np.arange(100))
-    sel = figures._subset(ok, rng, cap=10)
+    assert np.array_equal(figures.scatter_subset(ok, rng, cap=200), np.arange(100))
+    sel = figures.scatter_subset(ok, rng, cap=10)
     assert sel.size == 10 and {3, 50, 97} <= set(sel.tolist()) and np.all(np.diff(sel) > 0)
     many_fail = np.zeros(100, bool)
-    assert figures._subset(many_fail, rng, cap=10).size == 5  # at most half are failures
+    assert figures.scatter_subset(many_fail, rng, cap=10).size == 5  # at most half are failures
 
 
 def test_influence_ranks_the_driving_parameter_first():
-    """figures._influence: |Spearman rho| of each parameter with a requirement's value, largest
+    """figures.ranked_influence: |Spearman rho| of each parameter with a requirement's value, largest
     first: 1 for a parameter the value is monotone in, small for an unrelated one."""
     af = load_airframe()
     params = parse_parameters({"delay_s": [0.0, 0.006], "gyro_noise_rad_s": [0.0, 0.004]}, af)
     rng = np.random.default_rng(2)
     delay = rng.uniform(0.0, 0.006, 40)
     tab = {"delay_s": delay, "gyro_noise_rad_s": rng.uniform(0.0, 0.004, 40), "v": 10.0 + 2000.0 * delay**2}
-    inf = figures._influence(tab, params, "v")
+    inf = figures.ranked_influence(tab, params, "v")
     assert inf[0] == (pytest.approx(1.0), "delay_s") and inf[1][1] == "gyro_noise_rad_s" and inf[1][0] < 0.5
     tab["v"] = np.full(40, 3.0)  # a constant value: no influence, no NaN
-    assert [r for r, _ in figures._influence(tab, params, "v")] == [0.0, 0.0]
+    assert [r for r, _ in figures.ranked_influence(tab, params, "v")] == [0.0, 0.0]
 
 
 def test_campaign_histogram_from_a_hand_made_table(tmp_path):

@@ -33,7 +33,7 @@ _DISPLAY = {"rad/s": ("deg/s", DEG), "rad": ("deg", DEG)}
 SCATTER_POINTS = 6000  #: points per scatter panel at most: every failure (up to half), then passes
 
 
-def _subset(ok: np.ndarray, rng: np.random.Generator, cap: int = SCATTER_POINTS) -> np.ndarray:
+def scatter_subset(ok: np.ndarray, rng: np.random.Generator, cap: int = SCATTER_POINTS) -> np.ndarray:
     """Indices to draw: all flights when few, else every failing flight (up to cap/2) and passes."""
     n = ok.size
     if n <= cap:
@@ -62,7 +62,7 @@ def _rank_correlations(tab: dict, params, key: str) -> list[tuple[float, str]]:
     return out
 
 
-def _influence(tab: dict, params, key: str) -> list[tuple[float, str]]:
+def ranked_influence(tab: dict, params, key: str) -> list[tuple[float, str]]:
     """(|Spearman rho|, parameter) largest first (see :func:`_rank_correlations`)."""
     return sorted(((abs(r), n) for r, n in _rank_correlations(tab, params, key)), reverse=True)
 
@@ -174,7 +174,7 @@ def _scatter_figure(camp, tab: dict, reqs, rng, name: str, title: str):
     units = {p.name: p.unit or "-" for p in camp.params}
     for a, r in zip(axs.ravel(), reqs, strict=False):
         key = f"req.{r.name}.value"
-        inf = _influence(tab, camp.params, key)
+        inf = ranked_influence(tab, camp.params, key)
         ok_all = tab[f"req.{r.name}.passed"]
         verdict = f"{int(ok_all.sum())}/{ok_all.size} pass"
         if inf[0][0] == 0.0:  # no parameter ranks the value: the axes would be an arbitrary choice
@@ -193,7 +193,7 @@ def _scatter_figure(camp, tab: dict, reqs, rng, name: str, title: str):
             continue
         px = inf[0][1]
         py = inf[1][1] if len(inf) > 1 and inf[1][0] > 0 else None
-        sel = _subset(ok_all, rng)
+        sel = scatter_subset(ok_all, rng)
         ok = ok_all[sel]
         x = tab[px][sel]
         y = (tab[py] if py else tab[key])[sel]
@@ -246,10 +246,10 @@ def _tornado_figure(camp, tab: dict, reqs, name: str, title: str):
 def _detail_figure(camp, tab: dict, r, rng, name: str, title: str, top: int = 4):
     """One requirement's value against its ``top`` most influential parameters, with the bound."""
     plt = fs.pyplot()
-    inf = _influence(tab, camp.params, f"req.{r.name}.value")[:top]
+    inf = ranked_influence(tab, camp.params, f"req.{r.name}.value")[:top]
     units = {p.name: p.unit or "-" for p in camp.params}
     fig, axs = plt.subplots(1, len(inf), figsize=(3.6 * len(inf) + 0.6, 3.8), squeeze=False, sharey=True)
-    sel = _subset(tab[f"req.{r.name}.passed"], rng)
+    sel = scatter_subset(tab[f"req.{r.name}.passed"], rng)
     v = tab[f"req.{r.name}.value"][sel]
     ok = tab[f"req.{r.name}.passed"][sel]
     for a, (rho, pn) in zip(axs[0], inf, strict=True):

@@ -50,7 +50,7 @@ def test_every_command_module_has_a_summary():
     """A command module without SUMMARY would be imported and registered in full at every start."""
     from fcsitl.cli import main as cli
 
-    mods = dict(cli._command_modules())
+    mods = dict(cli.command_modules())
     assert set(mods) == set(cli.COMMANDS)
     assert all(isinstance(getattr(m, "SUMMARY", None), str) and m.SUMMARY for m in mods.values())
 
@@ -60,7 +60,7 @@ def test_help_lists_every_command_with_its_summary():
 
     r = subprocess.run([sys.executable, "-m", "fcsitl", "--help"], capture_output=True, text=True, timeout=60)
     assert r.returncode == 0
-    for name, mod in cli._command_modules():
+    for name, mod in cli.command_modules():
         assert name in r.stdout and mod.SUMMARY[:40] in " ".join(r.stdout.split())
 
 

@@ -49,7 +49,7 @@ Every command takes --json for scripts and --help for its options and examples.
 """
 
 
-def _command_modules():
+def command_modules():
     for name in COMMANDS:
         try:
             yield name, importlib.import_module(f"fcsitl.cli.{name}")
@@ -93,7 +93,7 @@ def build_parser(full: Iterable[str] | None = None) -> argparse.ArgumentParser:
     )
     p.add_argument("--version", action=_VersionAction)
     sub = p.add_subparsers(dest="command", metavar="COMMAND")
-    for name, mod in _command_modules():
+    for name, mod in command_modules():
         if wanted is None or name in wanted or not hasattr(mod, "SUMMARY"):
             mod.register(sub)  # (a module without SUMMARY is registered in full: correct, only slower)
             if name in sub.choices:

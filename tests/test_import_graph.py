@@ -1,4 +1,5 @@
-"""The import graph between rooms (folders and top-level modules) has no cycle (tools/import_graph.py)."""
+"""The import graph has no cycle, between rooms (folders and top-level modules) or single modules, and
+no `_private` name is used across modules (tools/import_graph.py)."""
 
 import importlib.util
 import subprocess
@@ -70,3 +71,67 @@ def test_architecture_doc_shows_the_current_graph(ig, project_graph):
     text = (ROOT / "docs" / "architecture.md").read_text(encoding="utf-8")
     assert ig.docs_block(project_graph) in text, "the graph changed: run python tools/import_graph.py --write-docs"
     assert (ROOT / "docs" / "figures" / "import_graph.png").is_file()
+
+
+@pytest.mark.slow
+def test_no_cycle_between_modules(ig):
+    """No file imports a file that imports it (directly or around a circle), lazy imports included."""
+    g = ig.build_graph(level="module")
+    assert ig.cycles(g) == [], ig.text(g)
+    assert "fcsitl.sitl.processes" in g.edges["fcsitl.sitl.run"]  # the graph is read at module grain
+
+
+@pytest.mark.slow
+def test_command_line_module_check_passes_on_the_project():
+    r = subprocess.run(
+        [sys.executable, str(ROOT / "tools" / "import_graph.py"), "--level", "module", "--check"],
+        capture_output=True,
+        text=True,
+        timeout=60,
+    )
+    assert r.returncode == 0, r.stdout + r.stderr
+
+
+def test_a_module_cycle_inside_one_folder_is_found(ig, tmp_path):
+    pkg = tmp_path / "pkg"
+    (pkg / "a").mkdir(parents=True)
+    (pkg / "__init__.py").write_text("")
+    (pkg / "a" / "__init__.py").write_text("")
+    (pkg / "a" / "x.py").write_text("from .y import f\n")
+    (pkg / "a" / "y.py").write_text("def f():\n    from . import x  # lazy\n    return x\n")
+    assert ig.cycles(ig.build_graph(tmp_path, ("pkg",))) == []  # one room at folder level
+    assert ig.cycles(ig.build_graph(tmp_path, ("pkg",), level="module")) == [["pkg.a.x", "pkg.a.y"]]
+
+
+def test_private_uses_are_found_in_both_forms(ig, tmp_path):
+    pkg = tmp_path / "pkg"
+    pkg.mkdir()
+    (pkg / "__init__.py").write_text("")
+    (pkg / "_impl.py").write_text("VALUE = 1\n")  # a private module: importing it is not a private name
+    (pkg / "m.py").write_text("_hidden = 1\n__dunder__ = 2\n\n\ndef public():\n    return _hidden\n")
+    (pkg / "user.py").write_text(
+        "from . import m\n"
+        "from ._impl import VALUE\n"
+        "from .m import __dunder__, _hidden, public\n"
+        "\n\nclass K:\n    def f(self):\n        return self._own, m._hidden, m.public, VALUE, __dunder__, _hidden, public\n"
+    )
+    tests = tmp_path / "tests"
+    tests.mkdir()
+    (tests / "test_x.py").write_text("import pkg.m as mm\n\nx = mm._hidden\n")
+    assert ig.private_uses(tmp_path, ("pkg",), ("tests",)) == [
+        "pkg/user.py:3: pkg.m._hidden",
+        "pkg/user.py:8: pkg.m._hidden",
+        "tests/test_x.py:3: pkg.m._hidden",
+    ]
+
+
+@pytest.mark.slow
+def test_command_line_private_check_passes_on_the_project():
+    r = subprocess.run(
+        [sys.executable, str(ROOT / "tools" / "import_graph.py"), "--private", "--check"],
+        capture_output=True,
+        text=True,
+        timeout=60,
+    )
+    assert r.returncode == 0, r.stdout + r.stderr
+    assert "no _private name used across modules" in r.stdout

@@ -580,6 +580,8 @@ class Firmware:
             self.housekeeping()
             deadline, missed = next_deadline(deadline, clock(), period)
             c.overruns += missed
+            if missed and self.commander.armed:
+                c.overruns_armed += missed
             if start - self.sensor_rx < 2.0 * period:  # a live sample clock: follow its phase
                 deadline += phase_step(deadline, self.sensor_rx, period)
                 self.phase_locked = True

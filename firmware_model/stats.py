@@ -163,6 +163,7 @@ class LoopCounters:
     period_us: float
     cycles: int = 0  #: control cycles run
     overruns: int = 0  #: deadlines missed (real time) / periods skipped by sensor time (lockstep)
+    overruns_armed: int = 0  #: real time: the deadlines missed while armed (the flight's)
     rejected_sensors: int = 0  #: HIL_SENSOR / HIL_STATE_QUATERNION samples refused
     sensors_rx: int = 0
     attitude_rx: int = 0
@@ -296,6 +297,7 @@ def run_report(
         "sim_time_s": sim_time_s,
         "cycles": counters.cycles,
         "overruns": counters.overruns,
+        "overruns_armed": counters.overruns_armed,
         "jitter_us": counters.period.jitter.summary(),
         "latency_us": counters.latency.summary(),
         "step_us": counters.step_cost.summary(),

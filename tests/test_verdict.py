@@ -213,7 +213,7 @@ def test_real_time_deadline_misses_above_the_threshold_are_named():
     assert verdict.interference(PLAN, dict(rt, stepped_on=at - 6), dict(CLEAN_F, overruns=6)) == []
     (f,) = verdict.interference(PLAN, dict(rt, stepped_on=at - 6), dict(CLEAN_F, overruns=7))
     assert f["name"] == "deadline_misses" and f["count"] == at + 1
-    assert "7 firmware overruns" in f["detail"] and f"{at - 6} plant cycles" in f["detail"]
+    assert "7 firmware overruns while armed" in f["detail"] and f"{at - 6} plant cycles" in f["detail"]
     assert verdict.interference(PLAN, dict(CLEAN_P, stepped_on=20), dict(CLEAN_F, overruns=500)) == []
 
 

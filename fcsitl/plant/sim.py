@@ -222,6 +222,9 @@ class Simulator:
         self._tlog = open(protocol.tmp_path(self._tlog_path), "wb") if self._tlog_path else None
         self._ts = 0
         self._rxbuf = bytearray(65536)
+        #: real time: an armed answer has been drained since the flight started (then every
+        #: disarmed answer drained counts, even one overwritten by a newer answer in the same cycle)
+        self._armed_once = False
         self._lossy = core.loss > 0.0
         self.rto: AdaptiveTimeout | None = None  #: the lockstep flight's adaptive time-out, if any
         self.servo = servo  #: the CAN actuator bus (ServoLink) or None: commands from MAVLink
@@ -583,7 +586,6 @@ class Simulator:
         sock.setblocking(False)
         u_roll, u_pitch = core.u
         armed = False
-        armed_once = False  #: the flight has been flown armed (a disarmed cycle after it is counted)
         fresh = False
         last_rx = None
         if cfg.wait_arm_s > 0:
@@ -606,7 +608,7 @@ class Simulator:
                 select.select((sock,), (), (), dt)
                 ans = self._drain()
                 if ans is not None and ans[3] & contract.MODE_ARMED:
-                    armed = armed_once = True
+                    armed = True
                     break
             st.arm_wait_s = time.perf_counter() - t_arm
         t_start = time.perf_counter()
@@ -649,10 +651,6 @@ class Simulator:
                 st.answered += 1
             else:
                 st.stepped_on += 1
-            if armed:  # as in lockstep: every cycle flown disarmed after the flight was flown armed
-                armed_once = True
-            elif armed_once:
-                st.disarmed_in_flight += 1
             if self.servo is not None:  # the newest ArrayCommand (held when none is fresh)
                 u = self.servo.node.poll_latest()
                 u_roll, u_pitch = u[self.servo.ids[0]], u[self.servo.ids[1]]
@@ -697,6 +695,10 @@ class Simulator:
                         self.stats.lost_in += 1
                         continue
                     got = FlightCore.decode_controls(payload)
+                    if got[3] & contract.MODE_ARMED:
+                        self._armed_once = True
+                    elif self._armed_once:
+                        self.stats.disarmed_in_flight += 1
                     logged.append(raw)
                 elif payload is None and (msgid < 0 or msgid in mf.LAYOUTS):
                     self.stats.bad_frames += 1

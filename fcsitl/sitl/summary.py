@@ -185,6 +185,7 @@ def run_figures(pstats: dict, fstats: dict, firmware_cpu_s: float | None) -> dic
         "servo_failsafes": fstats.get("servo_failsafes"),
         "firmware_cycles": fstats.get("cycles"),
         "firmware_overruns": fstats.get("overruns"),
+        "firmware_overruns_armed": fstats.get("overruns_armed"),
         "firmware_rejected_sensors": fstats.get("rejected_sensors"),
         "firmware_comm_errors": fstats.get("comm_errors"),
     }

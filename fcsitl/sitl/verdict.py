@@ -318,14 +318,16 @@ def interference(plan: RunPlan, pstats: Mapping, fstats: Mapping) -> list[dict]:
             }
         )
     if pstats.get("mode") == "realtime" and cycles:
-        missed = int(fstats.get("overruns") or 0) + int(pstats.get("stepped_on") or 0)
+        # the firmware's overruns while armed: the flight's (its loop runs from start-up on)
+        overruns = int(fstats.get("overruns_armed", fstats.get("overruns")) or 0)
+        missed = overruns + int(pstats.get("stepped_on") or 0)
         if missed / cycles > DEADLINE_MISS_FRACTION_MAX:
             found.append(
                 {
                     "name": "deadline_misses",
                     "count": missed,
-                    "detail": f"{missed} deadlines missed in {cycles} real-time cycles ({fstats.get('overruns') or 0} "
-                    f"firmware overruns, {pstats.get('stepped_on') or 0} plant cycles without a fresh answer; "
+                    "detail": f"{missed} deadlines missed in {cycles} real-time cycles ({overruns} "
+                    f"firmware overruns while armed, {pstats.get('stepped_on') or 0} plant cycles without a fresh answer; "
                     f"more than {DEADLINE_MISS_FRACTION_MAX:.0%})",
                 }
             )

@@ -148,7 +148,8 @@ class Telemetry:
 
     def heartbeat(self) -> MavMessage:
         cm = self.commander
-        base = contract.MODE_HIL | (contract.MODE_ARMED if cm.armed else 0)
+        # CUSTOM_MODE_ENABLED: custom_mode carries the mode (FLT_MODE), as ArduPilot and PX4 set it
+        base = contract.MODE_HIL | mavlink.MAV_MODE_FLAG_CUSTOM_MODE_ENABLED | (contract.MODE_ARMED if cm.armed else 0)
         if cm.sp.mode == MODE_ATTITUDE:
             base |= mavlink.MAV_MODE_FLAG_STABILIZE_ENABLED
         return self.mav.heartbeat_encode(
@@ -159,9 +160,14 @@ class Telemetry:
         cm = self.commander
         gyro = mavlink.MAV_SYS_STATUS_SENSOR_3D_GYRO
         ctl = mavlink.MAV_SYS_STATUS_SENSOR_ANGULAR_RATE_CONTROL | mavlink.MAV_SYS_STATUS_SENSOR_ATTITUDE_STABILIZATION
-        present = gyro | ctl
-        health = (gyro if cm.link.healthy else 0) | (ctl if any(c is not None for c in cm.chain.ctrls) else 0)
-        enabled = gyro | (ctl if cm.armed else 0)
+        # PREARM_CHECK: present and enabled always, healthy while an arm command would be accepted
+        # (a healthy plant link and a controller), as ArduPilot and PX4 report their arming checks
+        prearm = mavlink.MAV_SYS_STATUS_PREARM_CHECK
+        have_ctl = any(c is not None for c in cm.chain.ctrls)
+        present = gyro | ctl | prearm
+        health = (gyro if cm.link.healthy else 0) | (ctl if have_ctl else 0)
+        health |= prearm if cm.link.healthy and have_ctl else 0
+        enabled = gyro | prearm | (ctl if cm.armed else 0)
         load = min(1000, int(round(self.counters.step_avg * 1e-6 / cm.period * 1000)))
 
         def c16(n: int) -> int:

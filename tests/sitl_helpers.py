@@ -25,6 +25,8 @@ def sitl(*args, timeout=120):
     the summary printed is the final one). A figure that fails changes neither the exit code nor
     ``ok`` (docs/sitl.md), so a test that does not look at the figures asserted nothing about them;
     drawing them cost about a second of CPU per flight."""
+    if "--out" not in map(str, args):  # the default --out is runs/<time>-<scenario> under the cwd: the checkout
+        raise AssertionError("sitl(): pass --out under the test's tmp_path (a test writes only there)")
     fig = () if "--figures" in map(str, args) else ("--figures", "none")
     argv = [sys.executable, "-m", "fcsitl", "sitl", "--quiet", "--json", *fig, *map(str, args)]
     p = subprocess.run(argv, capture_output=True, text=True, timeout=timeout)

@@ -24,9 +24,10 @@ def hinf(hinf_files):
 
 
 @pytest.mark.slow
-def test_as_flown_equals_a_sitl_flight(af, hinf, hinf_files):
+def test_as_flown_equals_a_sitl_flight(af, hinf, hinf_files, tmp_path):
     """The metrics are those of a real two-process fcsitl sitl flight of the same controllers."""
-    code, summary, err = sitl("--coeffs", ",".join(str(hinf_files[a]) for a in ("pitch", "roll")))
+    coeffs = ",".join(str(hinf_files[a]) for a in ("pitch", "roll"))
+    code, summary, err = sitl("--coeffs", coeffs, "--out", tmp_path / "run")  # (never runs/ in the checkout)
     assert code == 0, err
     scn = load_scenario("default")
     for axis in ("pitch", "roll"):

@@ -121,10 +121,19 @@ def test_cli_reduce(tmp_path, capsys):
     src = tmp_path / "hinf_roll.json"
     dump(out.document if hasattr(out, "document") else out.doc, src)
     dst = tmp_path / "hinf3_roll.json"
-    rc = main(["reduce", str(src), "--order", "3", "-o", str(dst), "--json"])
+    # H∞ roll truncated to 3 states: nominally stable, but RS µ 0.474 -> 3.87: refused, with the numbers
+    rc = main(["reduce", str(src), "--order", "3", "-o", str(dst)])
+    cap = capsys.readouterr()
+    assert rc == 1 and not dst.exists() and cap.out == ""
+    assert cap.err.count("\n") == 1 and "not robustly stable: RS µ 3.8" in cap.err and "(order 4: 0.474" in cap.err
+    assert "RP µ" in cap.err and "--allow-unstable" in cap.err and "no file written" in cap.err
+    rc = main(["reduce", str(src), "--order", "3", "-o", str(dst), "--json", "--allow-unstable"])
     assert rc == 0
-    rep = json.loads(capsys.readouterr().out)
+    cap = capsys.readouterr()
+    rep = json.loads(cap.out)
     assert rep["reduced"]["order"] == 3 and rep["output"] == str(dst)
+    assert any("loses robust stability: RS µ" in w for w in rep["warnings"]) and "robust stability" in cap.err
+    assert "UserWarning" not in cap.err and all("\n" not in w for w in rep["warnings"])
     c = load(dst)
     assert len(c.doc["continuous"]["A"]) == 3
     assert c.doc["design"]["reduction"]["from_order"] == 4
@@ -150,6 +159,12 @@ def test_findings_say_nothing_to_reduce_and_lost_robust_performance():
     notes, warns = findings("mu_pitch.json", 4, _report(8, 4, 0.975, 1.31))
     assert notes == [] and len(warns) == 1
     assert "loses robust performance" in warns[0] and "1.3100" in warns[0] and "0.9750" in warns[0]
+    # robust stability lost as well (mu 6 -> 4: RS µ 2.44): the warning names RS before RP
+    rep = _report(6, 4, 0.989, 2.9)
+    rep["original"]["rs_mu"], rep["reduced"]["rs_mu"] = 0.69, 2.44
+    notes, warns = findings("mu_pitch.json", 4, rep)
+    assert len(warns) == 2 and "loses robust stability: RS µ 2.4400 >= 1 (order 6: 0.6900)" in warns[0]
+    assert "loses robust performance" in warns[1]
     # a controller that never had RP µ < 1 cannot lose it
     assert findings("hinf_roll.json", 3, _report(4, 3, 1.257, 1.30)) == ([], [])
 

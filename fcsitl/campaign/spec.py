@@ -209,7 +209,13 @@ def _controllers(tbl, where: str = "controllers") -> dict[str, object]:
         w = f"{where}.{name}"
         if isinstance(v, str):
             if v not in METHODS:
-                raise CampaignError(f"'{w}': unknown method {v!r} (methods: {', '.join(METHODS)}; or give two files)")
+                import difflib
+
+                close = difflib.get_close_matches(str(v).lower(), list(METHODS), n=1, cutoff=0.5)
+                hint = f"; did you mean {close[0]}?" if close else ""
+                raise CampaignError(
+                    f"'{w}': unknown method {v!r} (methods: {', '.join(METHODS)}; or give two files){hint}"
+                )
             out[name] = v
         elif isinstance(v, list) and v and all(isinstance(x, str) for x in v):
             out[name] = list(v)

@@ -20,7 +20,8 @@ NON_FINITE_NOTE = (
     "recovery time that never came within the record) or unbounded (an unstable loop's norm)"
 )
 
-#: the exit codes of every ``fcsitl`` command (appended to each command's --help; docs/README)
+#: the exit codes of all ``fcsitl`` commands together (``fcsitl --help``; each command's --help
+#: lists its own: the ``EXIT_CODES`` of its module, :func:`add_exit_codes`)
 EXIT_CODES = """\
 exit codes:
   0    done (sitl: the flight ran and every check passed)
@@ -37,11 +38,35 @@ exit codes:
 EXIT_USAGE = 2
 
 
-def add_exit_codes(parser) -> None:
-    """Append :data:`EXIT_CODES` to a command parser's epilog (unless it lists its own)."""
+#: the meaning of code 2 and 130, the same for every command
+USAGE_MEANING = (
+    "a user mistake: a bad option or a bad input file (unreadable, not a regular file, too large, not "
+    "UTF-8, malformed, a wrong type or value), refused in one line on stderr naming the file and the key, "
+    "before any output is written"
+)
+INTERRUPTED_MEANING = "interrupted (Ctrl-C or SIGTERM)"
+
+
+def exit_codes_block(codes: dict[int, str], width: int = 88) -> str:
+    """``exit codes:`` and one wrapped line per code (a command's own codes, for its --help)."""
+    import textwrap
+
+    lines = ["exit codes:"]
+    for code, text in codes.items():
+        lines.append(textwrap.fill(text, width, initial_indent=f"  {code:<5d}", subsequent_indent=" " * 7))
+    return "\n".join(lines)
+
+
+def add_exit_codes(parser, codes: dict[int, str] | None = None) -> None:
+    """End a command parser's epilog with its own exit codes (``codes``: the command module's
+    ``EXIT_CODES``; without them the codes every command shares: 0, 2, 130), unless the epilog
+    already lists them."""
     ep = parser.epilog or ""
-    if "exit codes" not in ep:
-        parser.epilog = f"{ep}\n\n{EXIT_CODES}" if ep else EXIT_CODES
+    if "exit codes" in ep:
+        return
+    table = codes or {0: "done", EXIT_USAGE: USAGE_MEANING, 130: INTERRUPTED_MEANING}
+    block = exit_codes_block(table)
+    parser.epilog = f"{ep}\n\n{block}" if ep else block
 
 
 def _clean(x, path: str, found: dict[str, str]):

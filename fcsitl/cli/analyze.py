@@ -11,7 +11,7 @@ from pathlib import Path
 from typing import TYPE_CHECKING
 
 from ..errors import FcsitlError
-from ._common import add_airframe, fmt, print_json, progress
+from ._common import EXIT_USAGE, INTERRUPTED_MEANING, USAGE_MEANING, add_airframe, fmt, print_json, progress
 
 if TYPE_CHECKING:
     import control as ct
@@ -51,6 +51,14 @@ examples:
   fcsitl analyze --pair hinf_pitch.json,hinf_roll.json --plots plots/
   fcsitl analyze --pair hinf_pitch.json,hinf_roll.json --coupling-scale 1.0 --json
 """
+
+
+#: this command's exit codes (the end of its --help)
+EXIT_CODES = {
+    0: "analysed: the report printed (and the figures written with --plots)",
+    EXIT_USAGE: USAGE_MEANING,
+    130: INTERRUPTED_MEANING,
+}
 
 
 #: one line for ``fcsitl --help``

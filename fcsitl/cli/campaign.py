@@ -8,6 +8,8 @@ import sys
 from datetime import UTC, datetime
 from pathlib import Path
 
+from ._common import EXIT_USAGE, INTERRUPTED_MEANING, USAGE_MEANING
+
 DESCRIPTION = """\
 Fly every controller pair over the uncertain envelope: the box's vertices plus thousands of
 Sobol / Latin-hypercube flights in the batch simulator (the same flights as the two-process
@@ -23,10 +25,16 @@ examples:
   fcsitl campaign clearance.toml --workers 2 --out runs/clearance
   fcsitl campaign clearance.toml --scheduler tcp://host:8786   # an existing Dask cluster
   fcsitl campaign --resume runs/clearance           # after a crash or Ctrl-C: finish, never redo a flight
-  fcsitl campaign --controllers hinf_pitch.json,hinf_roll.json --flights 2000 --json
+  fcsitl campaign --controllers hinf_pitch.json,hinf_roll.json --flights 2000 --json"""
 
-exit codes: 0 the campaign ran (its verdicts are in summary.json), 2 a mistake in the file or
-the options (one line naming the key), 1 a run failure, 130 interrupted (resume it)."""
+
+#: this command's exit codes (the end of its --help)
+EXIT_CODES = {
+    0: "the campaign ran (its verdicts are in summary.json)",
+    1: "a run failure (a worker or the scheduler failed; every finished chunk is kept)",
+    EXIT_USAGE: USAGE_MEANING + "; also --out on a finished campaign without --force (--resume finishes one)",
+    130: INTERRUPTED_MEANING + ": every finished chunk is kept, --resume finishes",
+}
 
 
 #: one line for ``fcsitl --help``
@@ -77,14 +85,16 @@ def _overrides(spec, args, fail):
         items = [s.strip() for s in args.controllers.split(",") if s.strip()]
         if not items:
             fail("--controllers: give two coefficient files or method names")
+        for i in items:  # neither a method nor a file: say what is expected, and the nearest method
+            if i not in METHODS and not Path(i).exists():  # the loader refuses the rest (not a regular file, ...)
+                fail(
+                    f"--controllers: {i!r} is neither a method name ({', '.join(METHODS)}) nor a file{_nearest(i, METHODS)}"
+                )
         if all(i in METHODS for i in items):
             spec.controllers = {m: m for m in items}
         elif any(i in METHODS for i in items):
             fail("--controllers: give either method names or coefficient files, not a mix")
         else:
-            for f in items:
-                if not Path(f).exists():  # the loader refuses the rest (not a regular file, ...)
-                    fail(f"--controllers: no such file {f}")
             spec.controllers = {"pair": [os.path.abspath(f) for f in items]}  # a symlink stays as named
     if args.flights is not None:
         if args.flights < 0:
@@ -105,6 +115,14 @@ def _overrides(spec, args, fail):
     if args.no_replay:
         spec.replay = {**spec.replay, "enabled": False}
     return spec
+
+
+def _nearest(word: str, choices) -> str:
+    """``'; did you mean hinf?'`` for the closest of ``choices`` (difflib), or nothing."""
+    import difflib
+
+    close = difflib.get_close_matches(word.lower(), list(choices), n=1, cutoff=0.5)
+    return f"; did you mean {close[0]}?" if close else ""
 
 
 class _Usage(Exception):

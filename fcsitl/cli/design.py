@@ -9,7 +9,16 @@ from firmware_model.axes import AXES
 
 from ..design.methods import METHODS
 from ..errors import FcsitlError
-from ._common import add_airframe, collect_warnings, fmt, print_json, progress
+from ._common import (
+    EXIT_USAGE,
+    INTERRUPTED_MEANING,
+    USAGE_MEANING,
+    add_airframe,
+    collect_warnings,
+    fmt,
+    print_json,
+    progress,
+)
 
 HELP = """\
 Design a rate controller for one axis and write its coefficient file (JSON, schema in
@@ -46,6 +55,15 @@ examples:
   fcsitl design --method mu --axis roll -o mu_roll.json
   fcsitl design --method mu --axis pitch --thorough --json
 """
+
+
+#: this command's exit codes (the end of its --help)
+EXIT_CODES = {
+    0: "designed: the coefficient file written (or the report printed)",
+    EXIT_USAGE: USAGE_MEANING
+    + "; also a design the options make impossible (e.g. poles beyond Nyquist with --fast refuse)",
+    130: INTERRUPTED_MEANING,
+}
 
 
 #: one line for ``fcsitl --help``
@@ -127,7 +145,7 @@ def register(sub) -> None:
     p.add_argument("-o", "--output", metavar="FILE", help="coefficient file to write (default: METHOD_AXIS.json)")
     p.add_argument("--no-analysis", action="store_true", help="skip the analysis of the designed loop")
     p.add_argument("--json", action="store_true", help="print one JSON object on stdout")
-    p.add_argument("-q", "--quiet", action="store_true", help="no progress on stderr")
+    p.add_argument("-q", "--quiet", action="store_true", help="no progress on stderr, and no γ-iteration table (hinf)")
     p.set_defaults(func=run)
 
 
@@ -220,7 +238,7 @@ def run(args) -> int:
     if args.json:
         print_json(summary)
         return 0
-    if "gamma_iterations" in out.details and args.gamma is None:
+    if "gamma_iterations" in out.details and args.gamma is None and not args.quiet:
         print(format_gamma_table([GammaTest(**t) for t in out.details["gamma_iterations"]]))
     print(f"{args.method} {args.axis}: order {out.K.nstates}, file {path}")
     for k in ("gamma", "gamma_opt", "emax", "gamma_min"):

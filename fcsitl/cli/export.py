@@ -7,7 +7,7 @@ import sys
 
 from ..export.errors import ExportError
 from ..export.options import SS_FORMS, TOL_U
-from ._common import print_json
+from ._common import EXIT_USAGE, INTERRUPTED_MEANING, USAGE_MEANING, print_json
 
 HELP = f"""\
 Export controllers for embedded targets: for every coefficient FILE, write NAME.h (macros,
@@ -44,6 +44,15 @@ examples:
   fcsitl export *.json -o build/ --report --run-selftest      # float32 error table, compiled check
   fcsitl export mu_roll.json --report                          # dry run: measure, write nothing
 """
+
+
+#: this command's exit codes (the end of its --help)
+EXIT_CODES = {
+    0: "exported: the files written (listed on stderr) and, with --run-selftest, every self-test passed",
+    1: "a C self-test failed (its line is printed; the files stay)",
+    EXIT_USAGE: USAGE_MEANING,
+    130: INTERRUPTED_MEANING,
+}
 
 
 #: one line for ``fcsitl --help``

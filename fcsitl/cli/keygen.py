@@ -9,6 +9,8 @@ import os
 import secrets
 import sys
 
+from ._common import EXIT_USAGE, INTERRUPTED_MEANING
+
 DESCRIPTION = """\
 Create a MAVLink 2 signing key: FILE holds the 32-byte key (mode 0600) and FILE.passphrase the
 passphrase it was derived from (mode 0600; key = SHA-256 of the passphrase, the ground
@@ -22,11 +24,17 @@ examples:
   fcsitl sitl --signing-key fw.key
   printf '%s' 'my passphrase' | fcsitl keygen fw.key --passphrase-stdin --force
   mavproxy.py --master udpout:127.0.0.1:14550 --cmd "signing key $(cat fw.key.passphrase)"
-
-Exit code 2: a user mistake (the file exists without --force, a bad path), one line on stderr.
 """
 
 PASSPHRASE_SUFFIX = ".passphrase"
+
+
+#: this command's exit codes (the end of its --help)
+EXIT_CODES = {
+    0: "the key file and its passphrase file written (mode 0600)",
+    EXIT_USAGE: "a user mistake (the file exists without --force, a bad path), one line on stderr",
+    130: INTERRUPTED_MEANING,
+}
 
 
 #: one line for ``fcsitl --help``

@@ -97,7 +97,7 @@ def build_parser(full: Iterable[str] | None = None) -> argparse.ArgumentParser:
         if wanted is None or name in wanted or not hasattr(mod, "SUMMARY"):
             mod.register(sub)  # (a module without SUMMARY is registered in full: correct, only slower)
             if name in sub.choices:
-                add_exit_codes(sub.choices[name])
+                add_exit_codes(sub.choices[name], getattr(mod, "EXIT_CODES", None))
         else:
             sub.add_parser(name, help=mod.SUMMARY)
     return p

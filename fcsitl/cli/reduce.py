@@ -7,7 +7,7 @@ import sys
 from pathlib import Path
 
 from ..errors import FcsitlError
-from ._common import print_json
+from ._common import EXIT_USAGE, INTERRUPTED_MEANING, USAGE_MEANING, collect_warnings, print_json
 
 HELP = """\
 Reduce the continuous controller of a coefficient FILE to --order N states by balanced truncation
@@ -19,16 +19,29 @@ below the number of unstable/marginal poles. With -o OUT the reduced controller 
 at the file's sample rate and written as a new coefficient file (same axis, airframe, method;
 the design section records the reduction and the µ figures).
 
-A reduced controller that loses robust performance (RP µ >= 1 where the original had < 1) is
-reported with a warning on stderr (and under "warnings" in --json); with --require-rp it is an
-error instead (exit 1, no file written). An --order at or above the file's order leaves the
+A reduced controller that loses robust stability (RS µ >= 1 where the original had < 1: some
+plant in the uncertainty set destabilizes it) is refused (exit 1, the numbers on stderr, no file
+written) unless --allow-unstable, which writes it with a warning naming RS. One that loses robust
+performance (RP µ >= 1 where the original had < 1) is reported with a warning on stderr (and
+under "warnings" in --json); with --require-rp it is an error instead (exit 1, no file written). An --order at or above the file's order leaves the
 controller unchanged, and the command says so.
 
 examples:
   fcsitl reduce mu_pitch.json --order 8                # report only
   fcsitl reduce mu_pitch.json --order 8 -o mu8_pitch.json --require-rp
+  fcsitl reduce hinf_roll.json --order 3 -o hinf3_roll.json --allow-unstable   # RS lost, written anyway
   fcsitl reduce mu_roll.json --order 6 --json
 """
+
+
+#: this command's exit codes (the end of its --help)
+EXIT_CODES = {
+    0: "reduced: the figures reported (and the file written with -o)",
+    1: "refused, nothing written: the reduced loop loses robust stability (RS µ >= 1 where the original had "
+    "< 1) without --allow-unstable, or robust performance with --require-rp; the numbers are on stderr",
+    EXIT_USAGE: USAGE_MEANING + "; also an unstable reduced loop or N below the unstable poles",
+    130: INTERRUPTED_MEANING,
+}
 
 
 #: one line for ``fcsitl --help``
@@ -49,6 +62,12 @@ def register(sub) -> None:
         "--require-rp",
         action="store_true",
         help="refuse (exit 1, nothing written) a reduced controller whose RP µ is not below 1",
+    )
+    p.add_argument(
+        "--allow-unstable",
+        action="store_true",
+        help="write a reduced controller that is not robustly stable (RS µ >= 1) instead of refusing it "
+        "(exit 1); it is reported with a warning",
     )
     p.add_argument("--airframe", metavar="A", default=None, help="airframe (default: the one the file names)")
     p.add_argument("--json", action="store_true", help="print one JSON object on stdout")
@@ -84,6 +103,11 @@ def findings(file, order: int, rep: dict) -> tuple[list[str], list[str]]:
         notes.append(
             f"{file} has order {o['order']}: --order {order} leaves the controller unchanged (nothing to reduce)"
         )
+    if rs_lost(rep):
+        warns.append(
+            f"the order-{r['order']} controller loses robust stability: RS µ {r['rs_mu']:.4f} >= 1 "
+            f"(order {o['order']}: {o['rs_mu']:.4f})"
+        )
     if not rep["rp_below_1"] and o["rp_mu"] < 1.0:
         warns.append(
             f"the order-{r['order']} controller loses robust performance: RP µ {r['rp_mu']:.4f} >= 1 "
@@ -92,16 +116,39 @@ def findings(file, order: int, rep: dict) -> tuple[list[str], list[str]]:
     return notes, warns
 
 
+def rs_lost(rep: dict) -> bool:
+    """True when the reduced loop is not robustly stable (RS µ >= 1) and the original was."""
+    o, r = rep["original"], rep["reduced"]
+    return "rs_mu" in r and r["rs_mu"] >= 1.0 and o.get("rs_mu", 0.0) < 1.0
+
+
 def run(args) -> int:
+    with collect_warnings() as raised:  # Python warnings of the design stack: one line each, below
+        code, report = _run(args, raised)
+    return code if report is None else report()
+
+
+def _run(args, raised: list[str]):
+    """``(exit code, None)`` when refused, else ``(0, a function printing the result)``."""
     c, af, axis, K, Kr, rep = reduce_file(args.file, args.order, args.airframe)
     notes, warns = findings(args.file, args.order, rep)
+    r, o = rep["reduced"], rep["original"]
     if args.require_rp and not rep["rp_below_1"]:  # the check the user asked for failed: exit 1, not a mistake
         print(
-            f"fcsitl reduce: error: --require-rp: the order-{rep['reduced']['order']} controller of {args.file} "
-            f"has RP µ {rep['reduced']['rp_mu']:.4f} >= 1; no file written (choose a higher --order)",
+            f"fcsitl reduce: error: --require-rp: the order-{r['order']} controller of {args.file} "
+            f"has RP µ {r['rp_mu']:.4f} >= 1; no file written (choose a higher --order)",
             file=sys.stderr,
         )
-        return 1
+        return 1, None
+    if rs_lost(rep) and not args.allow_unstable:
+        print(
+            f"fcsitl reduce: error: the order-{r['order']} controller of {args.file} is not robustly stable: "
+            f"RS µ {r['rs_mu']:.4f} >= 1 (order {o['order']}: {o['rs_mu']:.4f}), RP µ {r['rp_mu']:.4f} "
+            f"(order {o['order']}: {o['rp_mu']:.4f}); no file written (choose a higher --order, or "
+            "--allow-unstable to write it anyway)",
+            file=sys.stderr,
+        )
+        return 1, None
     written = None
     if args.output:
         import firmware_model.coeffs as schema
@@ -133,6 +180,11 @@ def run(args) -> int:
             design_inputs={"reduced_from": str(args.file), "order": args.order},
         ).doc
         written = str(schema.dump(doc, Path(args.output)))
+    return 0, lambda: _report(args, axis, rep, notes, warns + [w for w in raised if w not in warns], written)
+
+
+def _report(args, axis, rep: dict, notes: list[str], warns: list[str], written) -> int:
+    """The notes and warnings on stderr (one line each), the result on stdout."""
     for n in notes:
         print(f"fcsitl reduce: note: {n}", file=sys.stderr)
     for w in warns:

@@ -9,7 +9,7 @@ from pathlib import Path
 
 from ..design.methods import METHODS
 from ..errors import FcsitlError
-from ._common import add_airframe, print_json, progress
+from ._common import EXIT_USAGE, INTERRUPTED_MEANING, USAGE_MEANING, add_airframe, print_json, progress
 
 HELP = """\
 Design every controller of the thesis (H∞, LSDP, DI, µ) for both axes, analyze each, and write
@@ -28,6 +28,14 @@ examples:
   fcsitl reproduce --methods hinf,lsdp --json
   fcsitl reproduce --jobs 1              # one process (default: one worker per CPU, at most 8)
 """
+
+
+#: this command's exit codes (the end of its --help)
+EXIT_CODES = {
+    0: "reproduced: every table and figure written under --out",
+    EXIT_USAGE: USAGE_MEANING,
+    130: INTERRUPTED_MEANING,
+}
 
 
 #: one line for ``fcsitl --help``

@@ -220,12 +220,26 @@ def _feasible_part(has_region: bool, k: int, n: int) -> dict:
     }
 
 
-def _fly_alone(ctx: Context, req, V: np.ndarray, seed: int, windows) -> tuple[dict, float]:
+def fly_alone(ctx: Context, req, V: np.ndarray, seed: int, windows) -> tuple[dict, float]:
     """One flight flown by itself (as its replay flies it): its requirement entry and its value
     relative to the bound."""
     cols, _ = fly_chunk(ctx, [0], V[None, :], [seed])
     e = evaluate([req], {a: {m: cols[f"{a}.{m}"] for m in _metric_names()} for a in AXES}, windows)[req.name]
     return e, float(_relative(req, e["value"], e["worst_axis"])[0])
+
+
+def fly_each(ctx: Context, reqs, Vs: list, seeds: list, windows) -> list[tuple[dict, float]]:
+    """:func:`fly_alone` of several (requirement, flight) pairs, flown in one batch."""
+    if not Vs:
+        return []
+    cols, _ = fly_chunk(ctx, np.arange(len(Vs)), np.stack(Vs), list(seeds))
+    metrics = {a: {m: cols[f"{a}.{m}"] for m in _metric_names()} for a in AXES}
+    out = []
+    for i, req in enumerate(reqs):
+        one = {a: {m: v[i : i + 1] for m, v in ms.items()} for a, ms in metrics.items()}
+        e = evaluate([req], one, windows)[req.name]
+        out.append((e, float(_relative(req, e["value"], e["worst_axis"])[0])))
+    return out
 
 
 def search_pair(camp, ex, ctx: Context, stats: dict) -> dict:
@@ -291,7 +305,8 @@ def search_pair(camp, ex, ctx: Context, stats: dict) -> dict:
         population=sp["population"],
         seed=int(camp.spec.seed),
     )
-    for r, rr, seed in zip(todo, res, seeds, strict=True):
+    picks = []  # per search: (result, note, parameter values)
+    for r, rr in zip(todo, res, strict=True):
         start = stats[r.name]["worst_sampled"]
         note = None
         if rr["value"] < _rel(start):
@@ -303,7 +318,12 @@ def search_pair(camp, ex, ctx: Context, stats: dict) -> dict:
         V = values_of(lo, hi, whole, np.asarray(rr["x"], float)[None, :])[0] if params else rr["x"]
         if note is not None:
             V = np.array([start["parameters"][p.name] for p in params], float)
-        e, rel = _fly_alone(ctx, r, V, seed, windows)
+        picks.append((rr, note, np.asarray(V, float)))
+    # every search's worst flown again as its replay flies it: all of them in one batch (a flight's
+    # trajectory does not depend on the other flights of its batch)
+    again = fly_each(ctx, todo, [v for _rr, _n, v in picks], seeds, windows)
+    for r, (rr, note, V), seed, (e, rel) in zip(todo, picks, seeds, again, strict=True):
+        start = stats[r.name]["worst_sampled"]
         if note is None and rel < _rel(start):
             # a safeguard: what is reported and replayed is the flight flown again here; should it
             # be better than the search recorded, the worst sampled flight stays the worst known
@@ -313,7 +333,7 @@ def search_pair(camp, ex, ctx: Context, stats: dict) -> dict:
             )
             rr = {**rr, "x": np.asarray(start["unit_point"], float)}
             V = np.array([start["parameters"][p.name] for p in params], float)
-            e, rel = _fly_alone(ctx, r, V, seed, windows)
+            e, rel = fly_alone(ctx, r, V, seed, windows)
         out = {
             "value": _finite(float(e["value"][0])),
             "relative": _finite(rel),
@@ -338,16 +358,21 @@ def _metric_names():
     return list(METRICS)
 
 
-def replay_worst(camp, ctx: Context, req_name: str, worst: dict, done: dict) -> dict:
-    """Replay the worst flight of a requirement in the SITL (one replay per distinct flight)."""
+def replay_worst(
+    camp, ctx: Context, req_name: str, worst: dict, done: dict, *, figures: str = "wait", batch_rows=None
+) -> dict:
+    """Replay the worst flight of a requirement in the SITL (one replay per distinct flight:
+    ``done`` holds those flown; ``figures`` as :func:`.replay.replay` takes it; ``batch_rows`` the
+    batch simulator's record of the flight, flown here when not given)."""
     params = worst["parameters"]
     key = (json.dumps(params, sort_keys=True), worst["seed"])
     if key in done:
         return done[key]
     folder = camp.out / "replays" / ctx.name / req_name
-    V = np.array([params[p.name] for p in camp.params], float)
-    _, rec = fly_chunk(ctx, [0], V[None, :], [worst["seed"]], record=[0])
-    batch_rows = rec[0]
+    if batch_rows is None:
+        V = np.array([params[p.name] for p in camp.params], float)
+        _, rec = fly_chunk(ctx, [0], V[None, :], [worst["seed"]], record=[0])
+        batch_rows = rec[0]
     summary_path = folder / "summary.json"
     if summary_path.exists() and (folder / "plant.csv").exists():  # replayed before an interruption
         from ..plant.core import read_csv
@@ -360,7 +385,7 @@ def replay_worst(camp, ctx: Context, req_name: str, worst: dict, done: dict) -> 
             import shutil
 
             shutil.rmtree(folder)  # an incomplete replay: fly it again
-        code, _summary, csv = replay(camp.fb, params, worst["seed"], camp.files[ctx.name], folder)
+        code, _summary, csv = replay(camp.fb, params, worst["seed"], camp.files[ctx.name], folder, figures=figures)
     folder.parent.mkdir(parents=True, exist_ok=True)
     np.save(folder / "batch.npy", batch_rows)
     out = {"folder": str(folder), "exit_code": code}
@@ -371,6 +396,45 @@ def replay_worst(camp, ctx: Context, req_name: str, worst: dict, done: dict) -> 
         out["deviation"] = None
     done[key] = out
     return out
+
+
+#: SITL replays flown at once (each is two lockstep processes that mostly wait for each other)
+REPLAY_CONCURRENCY = 2
+
+
+def replay_pair(camp, ctx: Context, stats: dict) -> None:
+    """Replay every requirement's worst flight (the worse of sampled and searched) in the SITL,
+    one replay per distinct flight, :data:`REPLAY_CONCURRENCY` at a time; ``stats[name]["replay"]``.
+
+    The replays' own figures (``response.png``, ``actuators.png``) are drawn only when the
+    campaign draws figures."""
+    from concurrent.futures import ThreadPoolExecutor
+
+    chosen, distinct = {}, {}
+    for rname, st in stats.items():
+        worst = st["worst_sampled"]
+        ws = st.get("worst_searched")
+        if ws is not None and _rel(ws) > _rel(worst):
+            worst = ws
+        key = (json.dumps(worst["parameters"], sort_keys=True), worst["seed"])
+        chosen[rname] = (worst, key, "searched" if worst is ws else "sampled")
+        distinct.setdefault(key, (rname, worst))
+    figures = "wait" if camp.spec.figures["enabled"] else "none"
+    # the batch's record of every replayed flight, in one batch here (the SITL replays run in threads)
+    items = list(distinct.values())
+    V = np.array([[w["parameters"][p.name] for p in camp.params] for _r, w in items], float).reshape(len(items), -1)
+    n = len(items)
+    _, rec = fly_chunk(ctx, np.arange(n), V, [w["seed"] for _r, w in items], record=list(range(n)))
+
+    def one(i: int):
+        rname, worst = items[i]
+        camp.say(f"{ctx.name}: SITL replay of the worst {rname} flight")
+        return replay_worst(camp, ctx, rname, worst, {}, figures=figures, batch_rows=rec[i])
+
+    with ThreadPoolExecutor(max_workers=REPLAY_CONCURRENCY) as pool:
+        results = dict(zip(distinct, pool.map(one, range(n)), strict=True))
+    for rname, (_worst, key, of) in chosen.items():
+        stats[rname]["replay"] = {**results[key], "of": of}
 
 
 def mu_crosscheck_pair(camp, ctx: Context) -> dict:
@@ -445,15 +509,7 @@ def finish(camp, ex, timing: dict) -> dict:
             t_search += time.perf_counter() - t
         if spec.replay["enabled"]:
             t = time.perf_counter()
-            done: dict = {}
-            for rname, st in stats.items():
-                worst = st["worst_sampled"]
-                ws = st.get("worst_searched")
-                if ws is not None and _rel(ws) > _rel(worst):
-                    worst = ws
-                camp.say(f"{name}: SITL replay of the worst {rname} flight")
-                st["replay"] = replay_worst(camp, ctx, rname, worst, done)
-                st["replay"]["of"] = "searched" if worst is st.get("worst_searched") else "sampled"
+            replay_pair(camp, ctx, stats)
             t_replay += time.perf_counter() - t
             devs = [s["replay"]["deviation"] for s in stats.values() if s.get("replay", {}).get("deviation")]
             entry["replay_deviation_max"] = {

@@ -71,3 +71,42 @@ def test_quiet_design_prints_no_gamma_table(tmp_path, capsys):
     assert "hinf pitch: order 4" in cap.out  # the result itself is still printed
     assert main(args) == 0
     assert "GAMMA" in capsys.readouterr().out  # without -q the table is there
+
+
+def test_sitl_out_on_a_finished_run_is_refused_unless_forced(tmp_path):
+    import json
+    import os
+
+    from fcsitl.sitl import outputs
+    from fcsitl.sitl.options import SitlError
+
+    out = tmp_path / "run"
+    out.mkdir()
+    (out / "summary.json").write_text(json.dumps({"state": "done"}))
+    with pytest.raises(SitlError, match=r"a finished run is there \(summary.json state 'done'\).*--force"):
+        outputs.lock_folder(out)
+    os.close(outputs.lock_folder(out, force=True))
+    (out / "summary.json").write_text(json.dumps({"state": "running"}))  # a run that died mid-flight: not finished
+    os.close(outputs.lock_folder(out))
+
+
+def test_campaign_out_on_a_finished_campaign_is_refused_unless_forced(tmp_path, capsys):
+    from fcsitl.cli.campaign import CAMPAIGN_ENTRIES, _clear_campaign
+    from fcsitl.cli.main import main
+
+    out = tmp_path / "camp"
+    (out / "results" / "hinf").mkdir(parents=True)
+    (out / "campaign.json").write_text("{}")
+    assert main(["campaign", "--out", str(out), "-q"]) == 2
+    assert "a campaign is already there; finish it with --resume" in capsys.readouterr().err
+    (out / "summary.json").write_text("{}")
+    assert main(["campaign", "--out", str(out), "-q"]) == 2
+    (line,) = capsys.readouterr().err.splitlines()
+    assert (
+        line
+        == f"fcsitl campaign: error: --out {out}: a finished campaign is there; choose another folder, or --force to replace it"
+    )
+    (out / "notes.txt").write_text("mine")  # --force removes the campaign's own entries, nothing else
+    _clear_campaign(out)
+    assert sorted(p.name for p in out.iterdir()) == ["notes.txt"]
+    assert "results" in CAMPAIGN_ENTRIES

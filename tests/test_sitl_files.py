@@ -159,7 +159,19 @@ def test_a_later_run_in_the_same_folder_leaves_no_file_of_the_earlier_one(tmp_pa
     code, s, err = sitl("--coeffs", coeffs, "--scenario", scenario(tmp_path, 1.0), "--out", out, "--figures", "wait")
     assert code == EXIT_OK and (out / protocol.RESPONSE_PNG).exists(), err
     (out / protocol.tmp_path(protocol.HIL_TLOG)).write_bytes(b"partial")  # as if a writer had died
+    # a finished run is there: refused in one line, nothing touched, unless --force
+    before = {p.name: p.stat().st_mtime_ns for p in out.iterdir()}
     code, s, err = sitl("--coeffs", coeffs, "--scenario", scenario(tmp_path, 1.0), "--out", out, "--figures", "none")
+    assert code == EXIT_USAGE and s is None
+    (line,) = err.strip().splitlines()
+    assert line == (
+        f"fcsitl sitl: error: --out {out}: a finished run is there (summary.json state 'done'); "
+        "choose another --out, or --force to replace it"
+    )
+    assert {p.name: p.stat().st_mtime_ns for p in out.iterdir()} == before
+    code, s, err = sitl(
+        "--coeffs", coeffs, "--scenario", scenario(tmp_path, 1.0), "--out", out, "--figures", "none", "--force"
+    )
     assert code == EXIT_OK, err
     names = {p.name for p in out.iterdir()}
     assert protocol.RESPONSE_PNG not in names and protocol.tmp_path(protocol.HIL_TLOG) not in names

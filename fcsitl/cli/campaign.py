@@ -51,6 +51,7 @@ def register(subparsers) -> None:
     )
     p.add_argument("file", nargs="?", default=None, help="campaign TOML (default: the shipped default campaign)")
     p.add_argument("--out", default=None, metavar="DIR", help="campaign folder (default: runs/campaign-<time>-<name>)")
+    p.add_argument("--force", action="store_true", help="replace the campaign in --out (refused otherwise, exit 2)")
     p.add_argument("--resume", default=None, metavar="DIR", help="finish the campaign in DIR (no file needed)")
     p.add_argument("--workers", type=int, default=None, metavar="N", help="start a local Dask cluster of N workers")
     p.add_argument("--scheduler", default=None, metavar="ADDR", help="use the Dask scheduler at ADDR (tcp://host:port)")
@@ -117,6 +118,31 @@ def _overrides(spec, args, fail):
     return spec
 
 
+#: what a campaign writes in its folder (``--force`` removes these, and nothing else, before a new one)
+CAMPAIGN_ENTRIES = (
+    "campaign.json",
+    "plan.parquet",
+    "summary.json",
+    "results",
+    "search",
+    "replays",
+    "figures",
+    "controllers",
+)
+
+
+def _clear_campaign(out: Path) -> None:
+    """Remove the campaign in ``out`` (its own files and folders only) for ``--force``."""
+    import shutil
+
+    for name in CAMPAIGN_ENTRIES:
+        p = out / name
+        if p.is_dir() and not p.is_symlink():
+            shutil.rmtree(p)
+        elif p.exists() or p.is_symlink():
+            p.unlink()
+
+
 def _nearest(word: str, choices) -> str:
     """``'; did you mean hinf?'`` for the closest of ``choices`` (difflib), or nothing."""
     import difflib
@@ -172,10 +198,14 @@ def _run(args, fail) -> int:
         spec = _overrides(spec, args, fail)
         if args.out:
             out = Path(args.out)
-            if (out / "campaign.json").exists():
+            if (out / "campaign.json").exists() and not args.force:
+                if (out / "summary.json").exists():
+                    fail(f"--out {out}: a finished campaign is there; choose another folder, or --force to replace it")
                 fail(
                     f"--out {out}: a campaign is already there; finish it with --resume {out} or choose another folder"
                 )
+            if (out / "campaign.json").exists():
+                _clear_campaign(out)
         else:
             stamp = datetime.now(UTC).strftime("%Y%m%d-%H%M%S")
             out = Path("runs") / f"campaign-{stamp}-{spec.name}"

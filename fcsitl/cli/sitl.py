@@ -67,6 +67,7 @@ def register(subparsers) -> None:
     p.add_argument("--airframe", default=None, metavar="PATH", help="airframe TOML (default: shipped joker3)")
     p.add_argument("--loss", type=float, default=0.0, metavar="PCT", help="inject packet loss on the plant link [%%]")
     p.add_argument("--out", default=None, metavar="DIR", help="output folder (default: runs/<time>-<scenario>)")
+    p.add_argument("--force", action="store_true", help="replace the finished run in --out (refused otherwise, exit 2)")
     p.add_argument("--realtime", action="store_true", help="run in real time instead of lockstep")
     p.add_argument(
         "--no-dataflash",
@@ -181,6 +182,7 @@ def _run(args, SitlOptions, run_sitl) -> int:
         airframe=args.airframe,
         loss_pct=args.loss,
         out=args.out,
+        force=args.force,
         realtime=args.realtime,
         dataflash=args.dataflash,
         gcs=args.gcs,

@@ -14,7 +14,8 @@ EXIT_CODES = {
     EXIT_OK: "flown; every requirement passed, nothing interfered",
     EXIT_RUN_FAILED: "no complete flight: a process failed, died or did not answer, or a file could not be "
     "written (summary.json says why)",
-    EXIT_USAGE: "a user mistake: a bad option or input file, or --out in use by another run; refused in one "
+    EXIT_USAGE: "a user mistake: a bad option or input file, or --out in use by another run or holding a finished one "
+    "(without --force); refused in one "
     "line on stderr naming the option, file and key, before anything starts (no output folder made)",
     EXIT_REQUIREMENT: "flown, but a requirement failed (summary.json 'requirements.failed')",
     EXIT_INTERFERENCE: "flown, but something interfered: disarm, failsafe, foreign setpoints, parameters changed "

@@ -39,6 +39,7 @@ class SitlOptions:
     airframe: str | None = None
     loss_pct: float = 0.0
     out: str | None = None
+    force: bool = False  #: replace a finished run in ``out`` (refused otherwise)
     realtime: bool = False
     dataflash: bool = True  #: the firmware writes flight.bin (ArduPilot DataFlash log, docs/firmware.md)
     gcs: str | None = None  #: forward telemetry to this ground station (firmware --gcs-peer)

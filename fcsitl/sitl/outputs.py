@@ -23,13 +23,22 @@ from .options import SitlError
 LOCK_FILE = ".fcsitl-sitl.lock"
 
 
-def lock_folder(out: Path) -> int:
+def finished_run(out: Path) -> str | None:
+    """The state of the finished run in ``out`` (its ``summary.json`` says ``done`` or
+    ``interrupted``), or None: no summary, or one still ``running`` (a run that died mid-flight)."""
+    doc = read_json(out / protocol.SUMMARY)
+    state = doc.get("state") if isinstance(doc, dict) else None
+    return state if isinstance(state, str) and state != "running" else None
+
+
+def lock_folder(out: Path, force: bool = False) -> int:
     """Make and lock the run folder; the lock's file descriptor (holding this process's pid).
 
     Raises
     ------
     SitlError
-        The folder is in use by another run (refused before anything starts), or cannot be made.
+        The folder is in use by another run, or holds a finished run and not ``force`` (refused
+        before anything starts, nothing touched), or cannot be made.
     """
     try:
         out.mkdir(parents=True, exist_ok=True)
@@ -48,6 +57,13 @@ def lock_folder(out: Path) -> int:
             f"--out {out}: another fcsitl sitl run (pid {holder}) is using this folder; "
             "wait for it or choose another --out"
         ) from None
+    state = None if force else finished_run(out)
+    if state is not None:
+        os.close(fd)
+        raise SitlError(
+            f"--out {out}: a finished run is there (summary.json state {state!r}); choose another --out, "
+            "or --force to replace it"
+        )
     os.ftruncate(fd, 0)
     os.pwrite(fd, f"{os.getpid()}\n".encode(), 0)
     return fd

@@ -255,7 +255,7 @@ class SitlRun:
             The folder is in use by another run (refused before anything starts), or cannot be made.
         """
         out = self.out
-        self.lock_fd = outputs.lock_folder(out)
+        self.lock_fd = outputs.lock_folder(out, force=self.opts.force)
         outputs.clear_outputs(out, self.opts.can_log_format)
         self.write_summary()
         self.fw_err = open(out / protocol.FIRMWARE_STDERR, "w")

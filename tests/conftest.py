@@ -25,6 +25,8 @@ LONGEST_FIRST = (
     "test_musyn_pitch.py",  # computes the shared pitch D-K (test_export_c reads it later)
     "test_musyn.py",  # the roll D-K, on another worker meanwhile
     "test_firmware_link.py",  # mostly waits (time-outs, telemetry windows): early, beside the CPU work
+    "test_mavsdk_verdicts.py",  # 10 SITL flights, 5 of them in real time (mostly waiting)
+    "test_mavsdk.py",  # 2 SITL flights and 2 firmware runs with MAVSDK attached
     "test_interrupt_sitl.py",  # 20 interrupted SITL runs
     "test_cli_design.py",
     "test_coupled.py",

@@ -54,6 +54,24 @@ def _metrics(res, axis: str) -> dict[str, float]:
     return {k: float(res.metrics[axis][k][0]) for k in REPORTED}
 
 
+def stability_of(res, scenario: Scenario, axis: str) -> dict:
+    """The flight's stability verdict on ``axis`` (:func:`fcsitl.requirements.stability_check`
+    with the shipped bounds): the linearized loop's spectral radius and growth rate beside the
+    measured growth, the reasons it fails (none: stable) and which of loop and flight say so."""
+    from .requirements import DEFAULT_BOUNDS, scenario_windows, stability_check
+
+    m = res.metrics[axis]
+    ch = stability_check(m, DEFAULT_BOUNDS["stability"][0], scenario_windows(scenario)[axis])
+    keys = ("spectral_radius", "linear_growth_rate_1_s", "growth_rate_1_s", "tail_amplitude", "tail_limited_fraction")
+    return {
+        **{k: float(m[k][0]) for k in keys},
+        "passed": bool(ch["passed"][0]),
+        "reasons": [k for k, hit in ch["reasons"].items() if hit[0]],
+        "seen_by": str(ch["seen_by"][0]),
+        "growth_resolution_1_s": float(ch["resolution_1_s"]),
+    }
+
+
 def plant_description(airframe: Airframe, scenario: Scenario, axis: str) -> dict:
     """What the flown plant adds to the design model, for one axis (SI units)."""
     ax = airframe.axis(axis)
@@ -96,7 +114,8 @@ def as_flown(
     -------
     dict
         ``scenario`` (name, mode, the axis's step and disturbance), ``plant``
-        (:func:`plant_description`), ``metrics`` (as flown, :data:`REPORTED`), ``ideal_servo``
+        (:func:`plant_description`), ``metrics`` (as flown, :data:`REPORTED`), ``stability``
+        (:func:`stability_of`: the linearized loop's spectral radius and the verdict), ``ideal_servo``
         (the same flight with an ideal servo, when asked and the scenario's servo is not ideal
         already), ``linear_range`` (the module docstring; with ``amplitude_scale`` and
         ``peak_actuator_at_full_amplitude``), ``definitions`` (the bands) and ``curves`` (t, setpoint, rate, command,
@@ -115,6 +134,7 @@ def as_flown(
         },
         "plant": plant_description(airframe, scenario, axis),
         "metrics": _metrics(res, axis),
+        "stability": stability_of(res, scenario, axis),
         "definitions": {
             "settling_band": SETTLE_BAND,
             "recovery_band": RECOVERY_BAND,

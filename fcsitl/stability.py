@@ -299,4 +299,56 @@ def axis_radii(plant, spec: LoopSpec, dt: float) -> np.ndarray:
     return out
 
 
-__all__ = ["RHO_TOL", "LoopSpec", "axis_radii", "linear_growth_rate", "loop_groups", "loop_matrices", "spectral_radius"]
+def flight_plant(airframe, scenario, rate_hz: float):
+    """The :class:`~fcsitl.plant.batch.BatchPlantParams` of one flight (N = 1) of ``scenario`` on
+    ``airframe``: the plant the batch simulator and the SITL fly (the per-axis LFT plant, or the
+    coupled plant when the scenario or the airframe's servo and gyro extras need it)."""
+    from .plant.batch import coupled_plant_params, lft_plant_params
+    from .plant.model import coupled_params, uses_legacy
+
+    if not uses_legacy(airframe, scenario):
+        return coupled_plant_params([coupled_params(airframe, scenario, rate_hz)], [scenario.delay_s])
+    deltas, percent = {}, {}
+    for a in ARRAY_ORDER:
+        p = scenario.perturbation[a]
+        if p.delta is None and (p.wn_pct or p.zeta_pct):
+            percent[a] = (p.wn_pct, p.zeta_pct)
+        else:
+            deltas[a] = np.array([p.delta if p.delta is not None else (0.0, 0.0, 0.0)], float)
+    axes = {a: airframe.axis(a) for a in ARRAY_ORDER}
+    return lft_plant_params(axes, deltas, servo=scenario.servo, delay_s=[scenario.delay_s], percent=percent)
+
+
+def flight_loop(airframe, scenario, controllers: Mapping) -> dict[str, dict[str, float]]:
+    """Spectral radius and linear growth rate [1/s] of each axis's loop of one flight (the SITL
+    verdict's and the as-flown analysis's): axis -> {``spectral_radius``, ``linear_growth_rate_1_s``}.
+
+    ``controllers``: axis -> :class:`firmware_model.coeffs.Coefficients`; the outer loop's gains
+    are the files' (:func:`firmware_model.coeffs.outer_loop_value`), as the firmware starts them.
+    """
+    from firmware_model import coeffs as coeffs_mod
+
+    rate = float(airframe.loop_rate_hz)
+    gains = tuple(coeffs_mod.outer_loop_value(controllers.get(a), "attitude_gain_1_s") for a in ARRAY_ORDER)
+    spec = LoopSpec(dict(controllers), scenario.mode == "attitude", gains)
+    rho = axis_radii(flight_plant(airframe, scenario, rate), spec, 1.0 / rate)
+    return {
+        a: {
+            "spectral_radius": float(rho[i, 0]),
+            "linear_growth_rate_1_s": float(linear_growth_rate(rho[i], 1.0 / rate)[0]),
+        }
+        for i, a in enumerate(ARRAY_ORDER)
+    }
+
+
+__all__ = [
+    "RHO_TOL",
+    "LoopSpec",
+    "axis_radii",
+    "flight_loop",
+    "flight_plant",
+    "linear_growth_rate",
+    "loop_groups",
+    "loop_matrices",
+    "spectral_radius",
+]

@@ -236,3 +236,64 @@ def test_the_growth_a_scenario_resolves_follows_its_tail():
     assert growth_resolution(short) == pytest.approx(np.log(1.1) / 0.4)
     assert growth_resolution(AxisWindows(None, None, 2.0, 0.2, 2.0)) == np.inf
     assert linear_growth_rate(np.array([1.0]), 1 / RATE)[0] == 0.0
+
+
+@pytest.mark.slow
+def test_sitl_fails_a_linearly_unstable_flight_that_stays_inside_the_bounds(tmp_path, hinf):
+    """``fcsitl sitl`` on the RS-margin-0.72 airframe at pitch delta (1, -0.6, -0.6): the loop grows
+    at about 0.3 1/s but the 8 s default flight peaks near 1 rad/s, inside the 2 rad/s bound; the
+    verdict fails stability naming the linearized loop (exit 3), and says what it can detect."""
+    import tomllib
+
+    import tomli_w
+    from sitl_helpers import sitl
+
+    from fcsitl.sitl.exitcodes import EXIT_REQUIREMENT
+
+    raw = tomllib.loads((DATA / "joker3.toml").read_text())
+    raw.pop("plant", None)
+    raw["axes"]["pitch"]["uncertainty"] = dict(FRAGILE_PITCH)
+    af = tmp_path / "fragile.toml"
+    af.write_text(tomli_w.dumps(raw))
+    scn = tmp_path / "s.toml"
+    scn.write_text(
+        (DATA / "scenario_default.toml")
+        .read_text()
+        .replace("[plant]\n", "[plant]\npitch = { delta = [1.0, -0.6, -0.6] }\n")
+    )
+    files = {a: Path(c.source) for a, c in hinf.items()}
+    code, s, err = sitl(
+        "--airframe",
+        af,
+        "--scenario",
+        scn,
+        "--coeffs",
+        f"{files['pitch']},{files['roll']}",
+        "--out",
+        tmp_path / "run",
+        timeout=300,
+    )
+    assert code == EXIT_REQUIREMENT, err
+    (chk,) = [c for c in s["requirements"]["checks"] if c["name"] == "stability"]
+    p = chk["axes"]["pitch"]
+    assert p["peak_rate_rad_s"] < 2.0 and p["peak_attitude_rad"] < 0.8  # the peak bounds alone pass it
+    assert p["spectral_radius"] > 1.0 and 0.1 < p["linear_growth_rate_1_s"] < 0.6
+    assert "linear_unstable" in p["reasons"] and not p["passed"]
+    assert "spectral radius judges any growth" in p["detects"]
+    assert chk["axes"]["roll"]["passed"]
+    assert any("linearized loop unstable" in line for line in s["requirements"]["failed"])
+
+
+@pytest.mark.slow
+def test_as_flown_reports_the_flown_loops_stability(hinf):
+    """The as-flown analysis (the default scenario's first-order servo, nominal plant): the
+    H-inf pitch loop's spectral radius 0.994514 (slowest mode -2.2 1/s), stable, no reason."""
+    from fcsitl.asflown import as_flown
+
+    out = as_flown(
+        "pitch", hinf, load_airframe(), load_scenario("default"), ideal_servo_variant=False, linear_range_variant=False
+    )
+    st = out["stability"]
+    assert st["passed"] and st["reasons"] == [] and st["seen_by"] == ""
+    assert st["spectral_radius"] == pytest.approx(0.994514, abs=2e-6)
+    assert st["linear_growth_rate_1_s"] == pytest.approx(-2.20, abs=0.01)

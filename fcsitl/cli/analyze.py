@@ -392,6 +392,13 @@ def print_as_flown(af: dict) -> None:
                 v = d.get(key)
             vals.append(f"{fmt(v, spec):>14s}")
         print(f"    {label:20s}{''.join(vals)}")
+    st = af.get("stability")
+    if st:
+        verdict = "stable" if st["passed"] else "FAILS (" + ", ".join(st["reasons"]) + ")"
+        print(
+            f"    stability           {verdict}: flown loop's spectral radius {fmt(st['spectral_radius'], '.6f')} "
+            f"(growth {fmt(st['linear_growth_rate_1_s'], '.3g')} 1/s), measured growth {fmt(st['growth_rate_1_s'], '.3g')} 1/s"
+        )
     print(
         "    (linear: the design model; linear range: the flown loop with an ideal servo and every event at "
         f"{fmt(small.get('amplitude_scale'), 'g')} of its size, its peak command scaled back; ideal servo: "

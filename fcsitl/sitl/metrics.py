@@ -51,16 +51,20 @@ def _none_if_inf(x: float) -> float | None:
     return None if math.isinf(x) else x
 
 
-def axis_metrics(cols, data, scn: Scenario, axis: str, u_min: float, u_max: float, dt: float) -> MetricAccumulator:
+def axis_metrics(
+    cols, data, scn: Scenario, axis: str, u_min: float, u_max: float, dt: float, slew_per_s: float | None = None
+) -> MetricAccumulator:
     """The :class:`~fcsitl.requirements.MetricAccumulator` of one axis fed with the whole flight
-    (its ``result()`` has every metric as an array of one flight)."""
+    (its ``result()`` has every metric as an array of one flight). ``slew_per_s``: the servo's
+    slew limit, to count the tail's slew-limited periods from the recorded deflections."""
     t = _col(cols, data, "t_s")
     t = t - t[0] if len(t) else t
     sp = _col(cols, data, f"sp_{axis}")
     y = _col(cols, data, f"rate_{axis}" if scn.mode == "rate" else axis)
     u = _col(cols, data, f"u_{axis}")
-    acc = MetricAccumulator(scenario_windows(scn)[axis], scn.duration_s, dt, u_min, u_max, 1)
-    acc.update(t, sp, y, u, _col(cols, data, f"rate_{axis}"), _col(cols, data, axis))
+    acc = MetricAccumulator(scenario_windows(scn)[axis], scn.duration_s, dt, u_min, u_max, 1, slew_per_s)
+    defl = _col(cols, data, f"defl_{axis}") if f"defl_{axis}" in cols and slew_per_s is not None else None
+    acc.update(t, sp, y, u, _col(cols, data, f"rate_{axis}"), _col(cols, data, axis), defl)
     return acc
 
 

@@ -433,7 +433,7 @@ class SitlRun:
         pstats = outputs.read_json(self.out / protocol.PLANT_STATS)
         fstats = outputs.read_json(self.out / protocol.FIRMWARE_STATS)
         try:
-            self.metrics = summary.flight_figures(s, self.out, self.af, self.scn)
+            self.metrics = summary.flight_figures(s, self.out, self.af, self.scn, self.files)
         except Exception as e:  # noqa: BLE001 - a broken time series must not lose the report
             self.events.append(f"cannot evaluate {protocol.PLANT_CSV}: {type(e).__name__}: {e}")
         s["run"] = summary.run_figures(pstats, fstats, s.pop("firmware_cpu_s", None))

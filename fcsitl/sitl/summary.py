@@ -76,9 +76,15 @@ def controllers_info(files: dict[str, Path]) -> dict:
     return info
 
 
-def flight_figures(summary: dict, out: Path, af: Airframe, scn: Scenario) -> dict | None:
+def flight_figures(
+    summary: dict, out: Path, af: Airframe, scn: Scenario, files: dict[str, Path] | None = None
+) -> dict | None:
     """Per-axis flight figures (into ``summary["axes"]``) from the plant's time series, if any;
-    returns the metric arrays per axis (:mod:`fcsitl.requirements`), None without a flight."""
+    returns the metric arrays per axis (:mod:`fcsitl.requirements`), None without a flight.
+
+    ``files`` (axis -> coefficient file): the linearized loop's spectral radius and growth rate
+    join the metrics (:func:`fcsitl.stability.flight_loop`), so the stability verdict judges the
+    loop itself, not only the flight's peaks."""
     from ..plant.core import read_csv
     from .metrics import axis_metrics, flight_figures
 
@@ -92,7 +98,24 @@ def flight_figures(summary: dict, out: Path, af: Airframe, scn: Scenario) -> dic
     slew = None if scn.servo == "ideal" else {ax: af.axis(ax).u_rate_limit for ax in AXES}
     summary["axes"] = flight_figures(cols, data, scn, limits, af.loop_rate_hz, slew)
     dt = 1.0 / af.loop_rate_hz
-    return {ax: axis_metrics(cols, data, scn, ax, limits[ax][0], limits[ax][1], dt).result() for ax in AXES}
+    slew = {ax: None if scn.servo == "ideal" else af.axis(ax).u_rate_limit for ax in AXES}
+    metrics = {ax: axis_metrics(cols, data, scn, ax, *limits[ax], dt, slew[ax]).result() for ax in AXES}
+    if files:
+        import numpy as np
+
+        from firmware_model import coeffs as schema
+
+        from ..stability import flight_loop
+
+        try:
+            loop = flight_loop(af, scn, {a: schema.load(f) for a, f in files.items()})
+        except Exception as e:  # noqa: BLE001 - the flight's own figures stay; the verdict says it lacks the loop
+            summary["linear_loop_error"] = f"{type(e).__name__}: {e}"
+        else:
+            for ax in AXES:
+                for k, v in loop[ax].items():
+                    metrics[ax][k] = np.array([v])
+    return metrics
 
 
 def judge(

@@ -122,12 +122,31 @@ def _failure_text(name: str, axis: str, entry: dict, unit: str) -> str:
         parts = []
         r, rb = entry.get("peak_rate_rad_s"), entry["rate_bound_rad_s"]
         a, ab = entry.get("peak_attitude_rad"), entry["attitude_bound_rad"]
-        if r is None or r > rb:
+        reasons = entry.get("reasons", ["bound"])
+        if "bound" in reasons and (r is None or r > rb):
             parts.append(f"peak rate {_fmt(r, 'rad/s') if r is not None else 'not finite'} > {rb:g} rad/s")
-        if a is None or a > ab:
+        if "bound" in reasons and (a is None or a > ab):
             deg = f" ({a * _DEG:.1f} deg)" if a is not None else ""
             parts.append(f"peak attitude {_fmt(a, 'rad') if a is not None else 'not finite'}{deg} > {ab:g} rad")
-        return f"stability (divergence) on {axis}: " + " and ".join(parts or ["not finite"])
+        if "linear_unstable" in reasons:
+            parts.append(
+                f"linearized loop unstable (spectral radius {entry['spectral_radius']:.6f}, "
+                f"growth {entry['linear_growth_rate_1_s']:.3g} 1/s)"
+            )
+        g = entry.get("growth_rate_1_s")
+        if "growth" in reasons:
+            parts.append(f"the error grows at {_fmt(g, '1/s') if g is not None else 'an unbounded rate'}")
+        if "limit_cycle" in reasons:
+            f = entry.get("tail_limited_fraction")
+            lim = f", actuator limited {f:.0%} of the tail" if f is not None and f > 0 else ""
+            amp = entry.get("tail_amplitude")
+            parts.append(
+                f"limit cycle (amplitude {_fmt(amp, '') if amp is not None else 'not finite'}{lim}, "
+                f"growth {_fmt(g, '1/s') if g is not None else 'not finite'})"
+            )
+        seen = {"linear": "; the flight does not show it", "flight": "; the linearized loop is stable"}
+        what = "stability (divergence)" if "bound" in reasons else "stability"
+        return f"{what} on {axis}: " + " and ".join(parts or ["not finite"]) + seen.get(entry.get("seen_by"), "")
     v, b = entry["value"], entry["bound"]
     if v is None:
         why = {
@@ -136,6 +155,28 @@ def _failure_text(name: str, axis: str, entry: dict, unit: str) -> str:
         }.get(name, "not finite")
         return f"{name} on {axis}: {why} (bound {_fmt(b, unit)})"
     return f"{name} on {axis}: {_fmt(v, unit)} > {_fmt(b, unit)}"
+
+
+#: the stability check's figures in its ``summary.json`` entry (fcsitl.requirements metrics)
+STABILITY_FIGURES = (
+    "spectral_radius",
+    "linear_growth_rate_1_s",
+    "growth_rate_1_s",
+    "tail_amplitude",
+    "tail_limited_fraction",
+)
+
+
+def _detects(resolution: float, linear: bool) -> str:
+    """What the stability check can see on this flight (one line)."""
+    tail = (
+        f"the flight's last windows resolve growth of {resolution:.3g} 1/s or faster"
+        if math.isfinite(resolution)
+        else "the flight has no tail after its last event to measure a growth on"
+    )
+    if linear:
+        return tail + "; the linearized loop's spectral radius judges any growth, however slow"
+    return tail + "; the linearized loop was not computed (slower growth is not judged)"
 
 
 def check_requirements(plan: RequirementPlan, metrics: Mapping[str, Mapping[str, np.ndarray]], scn) -> dict:
@@ -185,11 +226,18 @@ def check_requirements(plan: RequirementPlan, metrics: Mapping[str, Mapping[str,
                 entry = {"value": _num(v), "bound": b, "passed": bool(v <= b)}
                 if r.name == "stability":
                     rb, ab = r.bounds[a]
+                    ch = e["checks"][a]
                     entry.update(
+                        passed=bool(ch["passed"][0]),
+                        reasons=[k for k, hit in ch["reasons"].items() if hit[0]],
+                        seen_by=str(ch["seen_by"][0]),
                         peak_rate_rad_s=_num(metrics[a]["peak_rate_rad_s"][0]),
                         rate_bound_rad_s=rb,
                         peak_attitude_rad=_num(metrics[a]["peak_attitude_rad"][0]),
                         attitude_bound_rad=ab,
+                        **{k: _num(metrics[a][k][0]) for k in STABILITY_FIGURES if k in metrics[a]},
+                        growth_resolution_1_s=_num(ch["resolution_1_s"]),
+                        detects=_detects(ch["resolution_1_s"], "spectral_radius" in metrics[a]),
                     )
                 axes[a] = entry
                 if not entry["passed"]:

@@ -98,8 +98,8 @@ def flight_figures(
     slew = None if scn.servo == "ideal" else {ax: af.axis(ax).u_rate_limit for ax in AXES}
     summary["axes"] = flight_figures(cols, data, scn, limits, af.loop_rate_hz, slew)
     dt = 1.0 / af.loop_rate_hz
-    slew = {ax: None if scn.servo == "ideal" else af.axis(ax).u_rate_limit for ax in AXES}
-    metrics = {ax: axis_metrics(cols, data, scn, ax, *limits[ax], dt, slew[ax]).result() for ax in AXES}
+    per = slew or {}
+    metrics = {ax: axis_metrics(cols, data, scn, ax, *limits[ax], dt, per.get(ax)).result() for ax in AXES}
     if files:
         import numpy as np
 

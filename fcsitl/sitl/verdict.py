@@ -145,8 +145,9 @@ def _failure_text(name: str, axis: str, entry: dict, unit: str) -> str:
                 f"growth {_fmt(g, '1/s') if g is not None else 'not finite'})"
             )
         seen = {"linear": "; the flight does not show it", "flight": "; the linearized loop is stable"}
+        seen_by = str(entry.get("seen_by") or "")
         what = "stability (divergence)" if "bound" in reasons else "stability"
-        return f"{what} on {axis}: " + " and ".join(parts or ["not finite"]) + seen.get(entry.get("seen_by"), "")
+        return f"{what} on {axis}: " + " and ".join(parts or ["not finite"]) + seen.get(seen_by, "")
     v, b = entry["value"], entry["bound"]
     if v is None:
         why = {
@@ -223,7 +224,7 @@ def check_requirements(plan: RequirementPlan, metrics: Mapping[str, Mapping[str,
             for a in e["axes"]:
                 v = float(e["axis_values"][a][0])
                 b = r.bound(a)
-                entry = {"value": _num(v), "bound": b, "passed": bool(v <= b)}
+                entry: dict = {"value": _num(v), "bound": b, "passed": bool(v <= b)}
                 if r.name == "stability":
                     rb, ab = r.bounds[a]
                     ch = e["checks"][a]

@@ -110,3 +110,17 @@ def test_campaign_out_on_a_finished_campaign_is_refused_unless_forced(tmp_path, 
     _clear_campaign(out)
     assert sorted(p.name for p in out.iterdir()) == ["notes.txt"]
     assert "results" in CAMPAIGN_ENTRIES
+
+
+def test_python_warnings_become_one_line_in_the_commands_voice_once(capsys):
+    import warnings
+
+    from fcsitl.cli._common import warnings_as_lines
+
+    with warnings_as_lines("campaign") as seen:
+        for _ in range(3):
+            warnings.warn("kept 1 pole(s) beyond the Nyquist frequency\n 1257 rad/s", UserWarning, stacklevel=1)
+    err = capsys.readouterr().err
+    assert err == "fcsitl campaign: warning: kept 1 pole(s) beyond the Nyquist frequency 1257 rad/s\n"
+    assert seen == ["kept 1 pole(s) beyond the Nyquist frequency 1257 rad/s"]
+    assert "UserWarning" not in err and ".py:" not in err

@@ -7,6 +7,7 @@ from __future__ import annotations
 
 import json
 import subprocess
+from pathlib import Path
 
 import numpy as np
 import pytest
@@ -202,6 +203,10 @@ def test_every_shipped_controller_exports_compiles_and_passes(double, shipped, t
         for f in r["files"]:
             assert (out / f.split("/")[-1]).exists()
     assert len(rep["files_written"]) == 3 * len(files)
+    # what else the command leaves: the compiled self-tests, listed (issue 26: "wrote 3 files" and a binary)
+    left = {p.name for p in out.iterdir()}
+    listed = {Path(f).name for f in [*rep["files_written"], *rep["binaries_written"]]}
+    assert left == listed and len(rep["binaries_written"]) == len(files)
 
 
 @pytest.mark.slow

@@ -158,3 +158,22 @@ def collect_warnings(into: list[str] | None = None) -> Iterator[list[str]]:
         msg = str(w.message)
         if msg not in found:
             found.append(msg)
+
+
+@contextmanager
+def warnings_as_lines(command: str, stream=None) -> Iterator[list[str]]:
+    """Inside the block, each Python warning is printed at once as one line in the command's voice
+    (``fcsitl campaign: warning: <message>``: no source path, no category), each message once; the
+    messages are also collected in the list yielded (e.g. for --json)."""
+    seen: list[str] = []
+
+    def show(message, category, filename, lineno, file=None, line=None):
+        msg = " ".join(str(message).split())
+        if msg not in seen:
+            seen.append(msg)
+            print(f"fcsitl {command}: warning: {msg}", file=stream or sys.stderr, flush=True)
+
+    with warnings.catch_warnings():
+        warnings.simplefilter("always")
+        warnings.showwarning = show
+        yield seen

@@ -8,7 +8,7 @@ import sys
 from datetime import UTC, datetime
 from pathlib import Path
 
-from ._common import EXIT_USAGE, INTERRUPTED_MEANING, USAGE_MEANING
+from ._common import EXIT_USAGE, INTERRUPTED_MEANING, USAGE_MEANING, warnings_as_lines
 
 DESCRIPTION = """\
 Fly every controller pair over the uncertain envelope: the box's vertices plus thousands of
@@ -218,7 +218,8 @@ def _run(args, fail) -> int:
             progress=not args.quiet,
         )
     try:
-        summary = camp.run()
+        with warnings_as_lines("campaign"):  # a design's or the batch's Python warnings: one line each, once
+            summary = camp.run()
     except KeyboardInterrupt:
         print(
             f"fcsitl campaign: interrupted; every finished chunk is in {camp.out}; "

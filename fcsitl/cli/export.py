@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import argparse
 import sys
+from pathlib import Path
 
 from ..export.errors import ExportError
 from ..export.options import SS_FORMS, TOL_U
@@ -159,7 +160,7 @@ def run(args) -> int:
         precision="float64" if args.double else "float32",
         tol_u=args.tol,
     )
-    rows, written, failed = [], [], []
+    rows, written, failed, binaries = [], [], [], []
     for e in exported:
         row = e.summary()
         row["selftest"] = None
@@ -169,6 +170,7 @@ def run(args) -> int:
             row["files"] = [str(p) for p in paths]
         if cc is not None:
             exe = compile_selftest(args.output, e.name, cc)
+            binaries.append(str(exe))
             res = run_selftest(exe, e.name)
             row["selftest"] = res.as_dict()
             if not res.passed:
@@ -179,6 +181,7 @@ def run(args) -> int:
         "outdir": args.output,
         "precision": "float64" if args.double else "float32",
         "files_written": written,
+        "binaries_written": binaries,
         "controllers": rows,
         "selftest_failed": failed,
     }
@@ -193,7 +196,11 @@ def run(args) -> int:
             if r["selftest"] is not None:
                 print("  " + r["selftest"]["line"])
         if written:
-            print(f"wrote {len(written)} files to {args.output}", file=sys.stderr)
+            names = ", ".join(Path(w).name for w in written)
+            print(f"wrote {len(written)} files to {args.output}: {names}", file=sys.stderr)
+        if binaries:
+            names = ", ".join(Path(b).name for b in binaries)
+            print(f"compiled and left in {args.output}: {names} (the self-test binaries)", file=sys.stderr)
     if failed:
         print(f"fcsitl export: error: self-test failed for {', '.join(failed)}", file=sys.stderr)
         return 1

@@ -251,6 +251,43 @@ def test_dataflash_sweep_identified(tmp_path):
         readers.read(cut)
 
 
+def _ulog_writer():
+    import importlib.util
+    from pathlib import Path
+
+    spec = importlib.util.spec_from_file_location(
+        "ulog_write", Path(__file__).resolve().parents[1] / "tools" / "ulog_write.py"
+    )
+    mod = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(mod)
+    return mod.write_ulog
+
+
+def test_ulog_sweep_identified(tmp_path):
+    """PX4 logs no injected signal: the rate setpoint is the loop's external input."""
+    seg = closed_loop()
+    t_us = np.round(seg.t * 1e6).astype(np.int64) + 5_000_000
+    z = np.zeros_like(seg.t)
+    path = tmp_path / "log.ulg"
+    _ulog_writer()(
+        path,
+        {
+            "vehicle_rates_setpoint": (t_us, {"roll": z, "pitch": seg.r, "yaw": z}),
+            "vehicle_angular_velocity": (t_us, {"xyz[0]": z, "xyz[1]": seg.y, "xyz[2]": z}),
+            "vehicle_torque_setpoint": (t_us, {"xyz[0]": z, "xyz[1]": seg.u, "xyz[2]": z}),
+        },
+    )
+    assert readers.detect(path) == "ulog"
+    (got,) = readers.read(path)
+    assert got.axis == "pitch" and got.injection == "setpoint" and got.duration_s > 35
+    res = pipeline.identify_segment(got, Servo("first_order", bandwidth_rad_s=SERVO_BW))
+    _within({n: res.fit.value(n) for n in res.fit.names}, TRUTH)
+    cut = tmp_path / "cut.ulg"
+    cut.write_bytes(path.read_bytes()[:3000])
+    with pytest.raises(readers.IdentifyError, match="cut.ulg"):
+        readers.read(cut)
+
+
 # ------------------------------------------------------------------ flown
 @pytest.mark.slow
 def test_sitl_sweep_identified_end_to_end(tmp_path):

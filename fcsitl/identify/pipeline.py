@@ -55,17 +55,34 @@ def sweep_band(seg: Segment, f_band: tuple[float, float] | None) -> tuple[float,
     and the sample rate allow (two periods in half the record; a fifth of the sample rate)."""
     lo_rec = 4.0 / seg.duration_s
     hi_rate = 0.2 / seg.dt
-    lo, hi = f_band if f_band is not None else (lo_rec, hi_rate)
+    lo, hi = f_band if f_band is not None else excited_band(seg)
     return max(lo, lo_rec), min(hi, hi_rate)
 
 
+def excited_band(seg: Segment) -> tuple[float, float]:
+    """Where the injected signal has power (a log that does not say the sweep's band, PX4's):
+    the frequencies whose Welch spectrum of ``r`` is within 20 dB of its peak [Hz]."""
+    n = min(len(seg.r), int(round(8.0 / seg.dt)))
+    f, p = sg.welch(seg.r - np.mean(seg.r), fs=1.0 / seg.dt, nperseg=n)
+    on = np.flatnonzero(p >= 0.01 * p.max())
+    if len(on) < 2:
+        raise ValueError("the injected signal has no excited band (a constant signal)")
+    return float(max(f[on[0]], f[1])), float(f[on[-1]])
+
+
 def identify_segment(seg: Segment, servo: Servo) -> AxisResult:
-    """Frequency response and fit of one segment (raises ValueError when it cannot be fitted)."""
+    """Frequency response and fit of one segment (raises ValueError when it cannot be fitted).
+
+    BLAS runs single-threaded here: the products are small, and on a loaded 2-core machine
+    OpenBLAS's threads made one window's product 200x slower (3 s instead of 14 ms, measured)."""
+    from threadpoolctl import threadpool_limits
+
     lo, hi = sweep_band(seg, seg.f_band)
     if not hi > 1.5 * lo:
         raise ValueError(f"the sweep's band {lo:.3g}-{hi:.3g} Hz is too narrow to identify")
-    fr = composite(seg.r, seg.u, seg.y, seg.dt, log_grid(lo, hi, N_FREQ))
-    return AxisResult(seg, fr, fit(fr, servo, seg.dt), (lo, hi))
+    with threadpool_limits(1):
+        fr = composite(seg.r, seg.u, seg.y, seg.dt, log_grid(lo, hi, N_FREQ))
+        return AxisResult(seg, fr, fit(fr, servo, seg.dt), (lo, hi))
 
 
 def _detrend(x: Array) -> Array:

@@ -19,7 +19,7 @@ time grid, with where they came from. Only the messages a sweep needs are decode
   (``vehicle_rates_setpoint``) is the loop's external input, so it plays ``r``, with
   ``vehicle_torque_setpoint`` (``actuator_controls_0`` in older logs) as ``u`` and
   ``vehicle_angular_velocity`` as ``y``; the sweep is the longest stretch where the setpoint of
-  the axis oscillates (its 2 s moving RMS above a fifth of its largest).
+  the axis oscillates (its 2 s moving RMS above 5 % of its largest).
 
 Errors are :class:`IdentifyError`, one line naming the file and what is missing.
 """
@@ -369,6 +369,8 @@ def read_ulog(path: Path) -> list[Segment]:
     sp = topics["vehicle_rates_setpoint"]
     av = topics["vehicle_angular_velocity"]
     t_av = av["timestamp"] * 1e-6
+    if len(t_av) < 2:
+        raise IdentifyError(f"{path}: vehicle_angular_velocity has fewer than 2 samples (truncated log?)")
     dt = float(np.median(np.diff(t_av)))
     segs: list[Segment] = []
     for axis, spc, avc in (("roll", "roll", "xyz[0]"), ("pitch", "pitch", "xyz[1]")):
@@ -376,10 +378,12 @@ def read_ulog(path: Path) -> list[Segment]:
             continue
         r = np.interp(t_av, sp["timestamp"] * 1e-6, sp[spc])
         win = max(3, int(round(2.0 / dt)))
+        if len(r) < 2 * win:
+            continue  # shorter than the smallest sweep
         rms = np.sqrt(np.convolve((r - np.convolve(r, np.ones(win) / win, "same")) ** 2, np.ones(win) / win, "same"))
         if not np.any(rms > 0):
             continue
-        for k0, k1 in _runs(rms > 0.2 * rms.max(), t_av):
+        for k0, k1 in _runs(rms > 0.05 * rms.max(), t_av):
             grid = t_av[k0] + dt * np.arange(int(round((t_av[k1 - 1] - t_av[k0]) / dt)) + 1)
             u = np.interp(grid, tq["timestamp"] * 1e-6, tq[ucols[axis]])
             segs.append(

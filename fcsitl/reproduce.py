@@ -18,7 +18,8 @@ from firmware_model.axes import AXES
 
 from .airframe import Airframe, load_airframe
 from .analysis.summary import analyze_controller
-from .design.pipeline import METHODS, design
+from .design.methods import THESIS_METHODS as METHODS
+from .design.pipeline import design
 from .thesis import CONTROLLERS, REFERENCE
 from .workers import PriorityPool
 

@@ -8,6 +8,7 @@ import pytest
 
 import fcsitl
 from fcsitl.cli.main import build_parser
+from fcsitl.design.methods import THESIS_METHODS
 from fcsitl.design.pipeline import METHODS, SHIPPED_METHODS
 
 ROOT = Path(__file__).resolve().parent.parent
@@ -24,7 +25,9 @@ def test_the_commands_offer_the_one_method_list():
     design_method = next(a for a in sub["design"]._actions if a.dest == "method")
     assert tuple(design_method.choices) == METHODS
     reproduce_methods = next(a for a in sub["reproduce"]._actions if a.dest == "methods")
-    assert reproduce_methods.default.split(",") == list(METHODS)
+    # reproduce: the thesis's methods (METHODS adds the PID baselines, which have no thesis numbers)
+    assert reproduce_methods.default.split(",") == list(THESIS_METHODS)
+    assert METHODS == (*THESIS_METHODS, "pid")
     assert set(SHIPPED_METHODS) < set(METHODS) and "mu" not in SHIPPED_METHODS
 
 

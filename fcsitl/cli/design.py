@@ -7,7 +7,7 @@ from pathlib import Path
 
 from firmware_model.axes import AXES
 
-from ..design.methods import METHODS
+from ..design.methods import METHODS, PID_STYLES
 from ..errors import FcsitlError
 from ._common import (
     EXIT_USAGE,
@@ -37,6 +37,15 @@ methods:
          order candidates and a longer polish, 4-8x the time (0.975-0.976 / 0.968-0.969).
          --no-polish: D-K alone (the thorough iterations; stalls at RP µ 1.01 on pitch)
 
+  pid    the PID rate law an autopilot flies, run by the firmware as its own law type (the
+         file's 'law' section): --style px4 (PX4's RateControl: P, I on the error, D on the
+         measured rate's filtered derivative, FF, the K multiplier, integrator limit and
+         saturation-aware integration) or --style ardupilot (AC_HELI_PID: FF-dominant,
+         target/error/derivative filters, IMAX, the ILMI leak, the limit flag). Gains tuned on
+         the chosen plant sampled at the loop rate: px4 the largest K with GM >= 6 dB and
+         PM >= 45 deg at PX4's default P:I:D; ardupilot FF first (1/g), then D, then P.
+         docs/design.md, "PID baselines"
+
 plants (--plant):
   design the thesis's rate model (default: every thesis number)
   flown  the plant the firmware drives: rate model × servo (--servo first_order|second_order,
@@ -54,6 +63,8 @@ examples:
   fcsitl design --method lsdp --axis pitch --factor 1.05 --json
   fcsitl design --method mu --axis roll -o mu_roll.json
   fcsitl design --method mu --axis pitch --thorough --json
+  fcsitl design --method pid --style px4 --axis pitch --plant flown -o pid_px4_pitch.json
+  fcsitl design --method pid --style ardupilot --axis roll --plant flown
 """
 
 
@@ -79,6 +90,7 @@ def register(sub) -> None:
     )
     p.add_argument("--method", choices=METHODS, required=True)
     p.add_argument("--axis", choices=AXES, required=True)
+    p.add_argument("--style", choices=PID_STYLES, help="pid: whose rate law (default px4)")
     add_airframe(p)
     p.add_argument("--rate", type=float, metavar="HZ", help="runtime loop rate [Hz] (default: the airframe's, 400)")
     p.add_argument("--gamma", type=float, metavar="G", help="hinf: synthesize at this γ instead of iterating")
@@ -203,8 +215,10 @@ def run(args) -> int:
             pade_order=args.pade_order,
             two_dof=args.two_dof if args.method != "di" else (None if args.two_dof is None else args.two_dof),
             integral=args.integral,
+            style=args.style,
         )
-    path = Path(args.output or f"{args.method}_{args.axis}.json")
+    tag = f"pid_{args.style or 'px4'}" if args.method == "pid" else args.method
+    path = Path(args.output or f"{tag}_{args.axis}.json")
     schema.dump(out.doc, path)
     say(f"wrote {path} (order {out.K.nstates}, {out.doc['sample_rate_hz']:g} Hz, sha256 {out.doc['sha256'][:12]})")
     res = None

@@ -7,7 +7,7 @@ import os
 import time
 from pathlib import Path
 
-from ..design.methods import METHODS
+from ..design.methods import THESIS_METHODS as METHODS  # the thesis's: reproduce has no PID numbers
 from ..errors import FcsitlError
 from ._common import EXIT_USAGE, INTERRUPTED_MEANING, USAGE_MEANING, add_airframe, print_json, progress
 

@@ -72,6 +72,7 @@ def design(
     pade_order: int | None = None,
     two_dof: bool | None = None,
     integral: bool | None = None,
+    style: str | None = None,
 ) -> DesignOutcome:
     """Design one axis's controller with ``method`` and return its coefficient document.
 
@@ -110,6 +111,8 @@ def design(
     integral : bool, optional
         DI: the output-disturbance estimator (integral action). Default: on with
         ``plant="flown"``, off otherwise (the thesis's DI).
+    style : {"px4", "ardupilot"}, optional
+        PID: whose rate law the file runs (default px4), tuned by :mod:`fcsitl.design.pid`'s rule.
     """
     if method not in METHODS:
         raise DesignError(f"unknown method {method!r}; choose one of {', '.join(METHODS)}")
@@ -120,7 +123,16 @@ def design(
         raise DesignError(
             f"--rate {rate:g} Hz is outside the loop rates [{schema.MIN_RATE_HZ:g}, {schema.MAX_RATE_HZ:g}] Hz"
         )
+    if style is not None and method != "pid":
+        raise DesignError("--style applies to --method pid only")
+    if method == "pid" and two_dof is not None:
+        raise DesignError("--two-dof / --one-dof do not apply to --method pid (its law is two-input by nature)")
     flown = _flown_options(method, af, axis, rate, plant, servo, pade_order, two_dof, integral)
+    if method == "pid":
+        from .pid import design_pid
+
+        pid = design_pid(ax, af, rate, style, flown.spec, progress)
+        return DesignOutcome(method="pid", axis=ax.name, **pid)
     try:
         return _design(
             method, ax, af, rate, gamma, factor, prewarp_rad_s, fast, order, mu_options, mu_thorough, progress, flown

@@ -325,3 +325,28 @@ def test_audit_reports_what_a_figure_lacks():
     assert any("no x label" in p for p in problems) and any("no y label" in p for p in problems)
     assert any("'a bound' has no legend entry" in p for p in problems)
     json.dumps(problems)
+
+
+@pytest.mark.slow
+def test_coupled_pair_figures_keep_every_disk_margin_curve_visible(drawn, tmp_path):
+    from fcsitl.analysis.coupled.figures import write_figures
+
+    w = np.logspace(-1, 3, 40)
+    disk = {"omega": w, "pitch": 0.8 + 0 * w, "roll": 1.2 + 0 * w, "simultaneous": 0.8 + 0 * w}  # pitch = both
+    t = np.linspace(0, 2, 50)
+    rate = np.stack([1 - np.exp(-t), 0.1 * np.exp(-t)], axis=1)
+    steps = {"coupled": {"t": t, "pitch": {"rate": rate}, "roll": {"rate": rate}}}
+    res = {"curves": {"disk": disk, "mu": {"omega": w, "upper": 0.5 + 0 * w}, "steps": steps}, "mu": {"lower": 0.49}}
+    made = write_figures(res, tmp_path, tag="hinf_pair")
+    assert [p.rsplit("/", 1)[-1] for p in made] == [
+        "hinf_pair_disk_margins.png",
+        "hinf_pair_mu.png",
+        "hinf_pair_steps_coupling.png",
+    ]
+    _assert_clean(drawn)
+    (lines,) = [v for v in drawn[0]["lines"].values()]
+    by = {lab: ln for _gid, lab, ln in lines}
+    both, pitch = by["both (simultaneous)"], by["pitch"]
+    # the pitch curve equals "both" here: drawn on top of it, thinner, in another colour
+    assert pitch.get_zorder() > both.get_zorder() and pitch.get_linewidth() < both.get_linewidth()
+    assert pitch.get_color() != both.get_color()

@@ -3,7 +3,7 @@
 A scenario is a TOML file (shipped: ``fcsitl/data/scenario_default.toml``)::
 
     [scenario]
-    name = "thesis"
+    name = "default"
     duration_s = 8.0
     mode = "rate"                 # setpoints are body rates ("rate") or angles ("attitude")
 

@@ -124,3 +124,11 @@ def test_python_warnings_become_one_line_in_the_commands_voice_once(capsys):
     assert err == "fcsitl campaign: warning: kept 1 pole(s) beyond the Nyquist frequency 1257 rad/s\n"
     assert seen == ["kept 1 pole(s) beyond the Nyquist frequency 1257 rad/s"]
     assert "UserWarning" not in err and ".py:" not in err
+
+
+def test_each_shipped_scenario_is_named_as_scenario_takes_it():
+    """One name per thing: the default scenario is 'default' (it was 'thesis', the name of another)."""
+    from fcsitl.scenario import SHIPPED, load_scenario
+
+    for name in SHIPPED:
+        assert load_scenario(name).name == name

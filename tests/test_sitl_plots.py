@@ -12,7 +12,7 @@ from fcsitl.plant.core import COLUMNS, write_csv
 from fcsitl.sitl.plots import plot_flight, render_run_figures, title_of
 
 SUMMARY = {
-    "scenario": {"name": "thesis", "source": "shipped:default", "mode": "rate", "servo": "first_order"},
+    "scenario": {"name": "default", "source": "shipped:default", "mode": "rate", "servo": "first_order"},
     "controllers": {"pitch": {"file": "/x/mu_pitch.json", "method": "mu"}},
     "open_loop": ["roll"],
     "actuator_limits": {a: {"min": -1.0, "max": 1.0, "rate_limit_per_s": 20.0} for a in ("pitch", "roll")},
@@ -53,7 +53,7 @@ def flight(n=3200):
 
 
 def test_title_names_the_controller_files_and_the_scenario():
-    assert title_of(SUMMARY) == "SITL thesis (shipped:default): pitch mu_pitch.json (mu), roll open loop"
+    assert title_of(SUMMARY) == "SITL default (shipped:default): pitch mu_pitch.json (mu), roll open loop"
 
 
 @pytest.mark.slow

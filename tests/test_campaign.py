@@ -380,7 +380,9 @@ def test_designed_pairs_are_keyed_by_the_design_code(tmp_path, monkeypatch):
     monkeypatch.setattr(dcache, "_fingerprint", "b" * 64)
     second = designed_files("hinf", af, lambda s: None, tmp_path / "run2")
     assert {p.parent for p in second.values()} != {p.parent for p in first.values()}
-    assert all("b" * 16 in str(p.parent) for p in second.values())
+    # one cache layout: the design cache's own designs/<key>/ files, as fcsitl sitl uses them
+    assert all(p.parent.parent == tmp_path / "cache" / "designs" for p in [*first.values(), *second.values()])
+    assert sorted(p.name for p in (tmp_path / "cache").iterdir()) == ["designs"]
     monkeypatch.setenv("FCSITL_CACHE_DIR", "")
     off = designed_files("hinf", af, lambda s: None, tmp_path / "run3")
     assert all(p.parent == tmp_path / "run3" / "designed" and p.exists() for p in off.values())

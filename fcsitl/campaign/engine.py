@@ -25,7 +25,6 @@ the chunks still running.
 
 from __future__ import annotations
 
-import hashlib
 import os
 import shutil
 import signal
@@ -117,35 +116,19 @@ def chunks_of(n: int, size: int) -> list[tuple[int, int]]:
 
 
 # --------------------------------------------------------------------------- controllers
-def airframe_key(af) -> str:
-    """A short hash of what an airframe *says* (every parsed field, not the file's text: comments
-    and formatting do not change a design)."""
-    import dataclasses
-
-    fields = {f.name: getattr(af, f.name) for f in dataclasses.fields(af) if f.name not in ("raw", "source")}
-    return hashlib.sha256(repr(sorted(fields.items())).encode()).hexdigest()[:16]
-
-
 def designed_files(method: str, af, say, out: Path) -> dict[str, Path]:
-    """The method's pair for the airframe, designed once and cached.
+    """The method's pair for the airframe, designed once: the design cache's own files
+    (:func:`fcsitl.design.cache.cached_design`, ``<cache>/designs/<key>/``, keyed by the airframe's
+    content, the method, axis and loop rate and the design code's fingerprint: a pair designed by
+    other code is never flown; the same files ``fcsitl sitl`` uses). With the cache turned off
+    (``FCSITL_CACHE_DIR=""``) the pair is designed into ``out/designed``."""
+    from ..design.cache import cached_design, default_coefficient_files
 
-    The folder is keyed by the airframe's content, the loop rate and the design code's
-    fingerprint (:func:`fcsitl.design.cache.code_fingerprint`: the design sources and the numeric
-    libraries' versions), under the design cache (``$FCSITL_CACHE_DIR``, see
-    :mod:`fcsitl.design.cache`): a pair designed by other code is never flown. With the cache
-    turned off (``FCSITL_CACHE_DIR=""``) the pair is designed into ``out/designed``.
-    """
-    from ..design.cache import cache_dir, code_fingerprint, default_coefficient_files
-
-    root = cache_dir()
-    if root is None:
-        d = out / "designed"
-    else:
-        d = root / "controllers" / f"{af.name}-{airframe_key(af)}-{code_fingerprint()[:16]}-{af.loop_rate_hz:g}hz"
-    present = all((d / f"{method}_{a}.json").exists() for a in AXES)
-    if not present:
-        say(f"designing the {method} pair (once; cached in {d})" + (" - µ takes a minute" if method == "mu" else ""))
-    return default_coefficient_files(d, airframe=af, method=method)
+    rate = float(af.loop_rate_hz)
+    files = {a: cached_design(af, method, a, rate, say) for a in AXES}
+    if all(f is not None for f in files.values()):
+        return {a: f for a, f in files.items() if f is not None}
+    return default_coefficient_files(out / "designed", airframe=af, method=method, progress=say)
 
 
 def resolve_controllers(spec: CampaignSpec, af, out: Path, say) -> dict[str, dict[str, Path]]:

@@ -140,6 +140,36 @@ def _copy_atomic(src: Path, dst: Path) -> None:
             os.unlink(tmp)
 
 
+def cached_design(af: Airframe, method: str, axis: str, rate_hz: float, say=None) -> Path | None:
+    """The design cache's own file of one design, ``<cache>/designs/<key>/<method>_<axis>.json``,
+    designed and stored on a miss; None when there is no cache (``FCSITL_CACHE_DIR=""``) or no key
+    (an airframe without a readable source). This is the only layout of the cache: ``sitl``,
+    ``campaign`` and the tests all read designs from here."""
+    say = say or (lambda s: None)
+    root = cache_dir()
+    key = design_key(af, method, axis, rate_hz) if root is not None else None
+    if root is None or key is None:
+        return None
+    cached = root / "designs" / key / f"{method}_{axis}.json"
+    if cached.exists() and _usable(cached, af, method, axis, rate_hz):
+        say(f"{method} {axis}: from the design cache ({cached.parent})")
+        return cached
+    doc = _design(method, axis, af, rate_hz, say)
+    try:
+        _write_atomic(doc, cached)
+    except OSError as e:  # a read-only or full cache is no reason to fail the run: designed, not stored
+        say(f"{method} {axis}: design cache not written ({e})")
+        return None
+    return cached
+
+
+def _design(method: str, axis: str, af: Airframe, rate_hz: float, say) -> dict:
+    from .pipeline import design  # a miss: the design stack (python-control, slycot)
+
+    say(f"{method} {axis}: designing (first use with this airframe, rate and code)")
+    return design(method, axis, airframe=af, rate_hz=rate_hz).doc
+
+
 def default_coefficient_files(
     out_dir,
     airframe=None,
@@ -151,37 +181,26 @@ def default_coefficient_files(
 
     Writes ``<out_dir>/<method>_<axis>.json`` and returns ``{axis: path}``. A file already in
     ``out_dir`` is kept when it loads cleanly and was made for the same airframe, method and rate;
-    otherwise it is copied from the design cache (module docstring) or, on a miss, designed
-    (:func:`fcsitl.design.pipeline.design`) and stored in the cache. ``progress`` is told which.
+    otherwise it is copied from the design cache (:func:`cached_design`: designed and stored there
+    on a miss) or, without a cache, designed (:func:`fcsitl.design.pipeline.design`). ``progress``
+    is told which.
     """
     say = progress or (lambda s: None)
     out = Path(out_dir)
     out.mkdir(parents=True, exist_ok=True)
     af = airframe if isinstance(airframe, Airframe) else load_airframe(airframe)
     rate = float(rate_hz or af.loop_rate_hz)
-    root = cache_dir()
     files = {}
     for axis in AXES:
         path = out / f"{method}_{axis}.json"
         files[axis] = path
         if path.exists() and _usable(path, af, method, axis, rate):
             continue
-        key = design_key(af, method, axis, rate) if root is not None else None
-        cached = root / "designs" / key / path.name if root is not None and key else None
-        if cached is not None and cached.exists() and _usable(cached, af, method, axis, rate):
-            _copy_atomic(cached, path)
-            say(f"{method} {axis}: from the design cache ({cached.parent})")
-            continue
-        from .pipeline import design  # a miss: the design stack (python-control, slycot)
-
-        say(f"{method} {axis}: designing (first use with this airframe, rate and code)")
-        doc = design(method, axis, airframe=af, rate_hz=rate).doc
+        cached = cached_design(af, method, axis, rate, say)
         if cached is not None:
-            try:
-                _write_atomic(doc, cached)
-            except OSError as e:  # a read-only or full cache is no reason to fail the run
-                say(f"{method} {axis}: design cache not written ({e})")
-        _write_atomic(doc, path)
+            _copy_atomic(cached, path)
+        else:
+            _write_atomic(_design(method, axis, af, rate, say), path)
     return files
 
 

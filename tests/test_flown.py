@@ -232,3 +232,88 @@ def test_di_flown_recovers_as_flown():
         assert m["recovery_s"] <= 1.0 and m["peak_rate_rad_s"] < 0.5 and m["saturation_s"] == 0
         m0 = as_flown(a, thesis, AF, scn, ideal_servo_variant=False, linear_range_variant=False)["metrics"]
         assert m0["recovery_s"] == float("inf")
+
+
+def test_delay_weight_covers_every_delay_in_the_range():
+    from fcsitl.models.flown import delay_weight_gain
+
+    th = 0.005
+    k = delay_weight_gain(th)
+    assert 1.15 < k < 1.25  # the first-order weight k θ s / (θ s / 2 + 1) needs k ≈ 1.22
+    w = np.logspace(-1, 5, 3000)
+    W = np.abs(k * th * 1j * w / (th / 2 * 1j * w + 1))
+    for t in np.linspace(0, th, 21):
+        assert np.all(np.abs(1 - np.exp(-1j * w * t)) <= W * (1 + 1e-9))
+
+
+def test_uncertain_flown_plant_nominal_channels_and_blocks():
+    from fcsitl.models.flown import flown_uncertain_plant, flown_uncertainty
+
+    ax = AF.axis("pitch")
+    s = flown_spec(AF, "pitch")
+    unc = flown_uncertainty(AF, "pitch", s)
+    assert unc.servo_p == pytest.approx(1 / 3) and unc.delay_max_s == 0.005  # 40-80 rad/s, 0-5 ms
+    P = flown_uncertain_plant(ax, s, unc)
+    assert (P.ninputs, P.noutputs) == (7, 8)
+    P0 = flown_generalized_plant(ax, s)
+    w = np.logspace(-1, 3, 30)
+    assert np.max(np.abs(P[[5, 6, 7], [5, 6]](1j * w) - P0[[3, 4, 5], [3, 4]](1j * w))) < 1e-8
+    # closing the servo block at δs = -1 gives the 40 rad/s servo (ws = 60 (1 - 1/3))
+    Gs = P[[7, 3], [6, 3]].lft(ct.ss([], [], [], [[-1.0]]), nu=1, ny=1)  # u -> y with w_s = -z_s
+    import dataclasses
+
+    slow = flown_plant(ax, dataclasses.replace(s, servo_wn_rad_s=40.0))
+    assert np.max(np.abs(Gs(1j * w).ravel() + slow(1j * w).ravel()) / np.abs(slow(1j * w).ravel())) < 1e-8
+
+
+@pytest.mark.slow
+def test_analyze_flown_file_side_by_side(tmp_path):
+    """``fcsitl analyze`` of a flown file: the flown plant, RS/RP µ with the servo and delay blocks,
+    the sampled prediction beside the flight, the loop on both plants, the two figures."""
+    import json
+
+    f = tmp_path / "h.json"
+    run = [sys.executable, "-m", "fcsitl"]
+    assert (
+        subprocess.run(
+            [
+                *run,
+                "design",
+                "--method",
+                "hinf",
+                "--axis",
+                "roll",
+                "--plant",
+                "flown",
+                "-o",
+                str(f),
+                "-q",
+                "--no-analysis",
+            ],
+            timeout=300,
+        ).returncode
+        == 0
+    )
+    r = subprocess.run(
+        [*run, "analyze", str(f), "--scenario", "thesis", "--json", "-q", "--plots", str(tmp_path / "p")],
+        capture_output=True,
+        text=True,
+        timeout=900,
+    )
+    assert r.returncode == 0, r.stderr
+    j = json.loads(r.stdout)
+    assert j["plant"] == "flown" and j["robust_flown"]["blocks"] == ["dm", "dc", "dk", "delta_servo", "delta_delay"]
+    assert 0 < j["rs"]["upper"] < 1 and j["rp"]["upper"] >= j["rp"]["lower"] > 0
+    pred, flown = j["as_flown"]["predicted"], j["as_flown"]["metrics"]
+    assert abs(pred["overshoot_pct"] - flown["overshoot_pct"]) <= 5
+    assert (
+        abs(pred["peak_deflection_step"] - pred["peak_deflection_step_flown"])
+        <= 0.1 * pred["peak_deflection_step_flown"]
+    )
+    b = j["bandwidth"]
+    assert b["flown"]["phase_margin_deg"] < b["design"]["phase_margin_deg"]  # the servo and the delay cost phase
+    assert {p.split("/")[-1] for p in j["plots"]} == {
+        "hinf_roll_loop_design_vs_flown.png",
+        "hinf_roll_predicted_vs_flown.png",
+        "hinf_roll_as_flown.png",
+    }

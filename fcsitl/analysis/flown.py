@@ -176,3 +176,117 @@ def analyze_flown(axis, spec: FlownSpec, K, wu=None, duration: float = 5.0) -> d
         "disturbance_peak_actuator": float(np.max(np.abs(ds[1]))),
         "curves": {"t": t, "step_y": st[0], "step_u": st[1], "step_deflection": st[2], "dist_y": ds[0]},
     }
+
+
+def flown_robust(axis, spec: FlownSpec, unc, K, wu=None, *, n_freq: int = 300, rtol: float = 1e-5) -> dict:
+    """RS and RP µ of the feedback part of ``K`` on the flown plant with the servo-bandwidth (real)
+    and delay (complex, weighted) blocks beside (δm, δc, δk) (:func:`fcsitl.models.flown.flown_uncertain_plant`).
+
+    Upper bounds AB13MD with the peak refined; lower bounds by power iteration on the grid and at
+    the peak (:func:`fcsitl.analysis.mu.mu_lower`, real polish), whose perturbation, divided by
+    the lower bound, is the reported smallest destabilizing (RS) or performance-breaking (RP)
+    ``worst`` perturbation: δm, δc, δk, δs (servo, real) and |Δd| with its phase (delay).
+    """
+    from ..models.flown import flown_uncertain_plant
+    from ..models.generalized import close_loop
+    from .loops import is_stable
+    from .mu import Block, FrequencyResponder, mu_lower, power_lower_batch, upper_peak
+
+    P = flown_uncertain_plant(axis, spec, unc, wu=wu)
+    M = close_loop(P, feedback_part(K))
+    if not is_stable(M):
+        return {"stable": False, "blocks": ["dm", "dc", "dk", *unc.names]}
+    n_unc = M.ninputs - 1
+    rs_blocks = [Block("real")] * (3 + (1 if unc.servo_p else 0)) + ([Block("complex")] if unc.delay_max_s else [])
+    rp_blocks = [*rs_blocks, Block("full", 1, 2)]
+    omega = np.logspace(-2, 4, n_freq)
+    out: dict = {"stable": True, "blocks": ["dm", "dc", "dk", *unc.names], "uncertainty": unc.as_dict()}
+    for key, Msys, blocks in (
+        ("rs", M[list(range(n_unc)), list(range(n_unc))], rs_blocks),
+        ("rp", M, rp_blocks),
+    ):
+        resp = FrequencyResponder(Msys)
+        up, w_up, curve = upper_peak(resp, omega, blocks, rtol=rtol)
+        lo_grid, _ = power_lower_batch(resp(omega), blocks, n_starts=1)
+        lo, D = mu_lower(resp.at(w_up), blocks, polish=True)
+        k = int(np.argmax(lo_grid))
+        lo_w = w_up
+        if lo_grid[k] > lo:
+            lo, lo_w, D = float(lo_grid[k]), float(omega[k]), None
+        worst: list | None = None
+        if D is not None and lo > 0:
+            d = np.diag(np.asarray(D))[:n_unc] / lo
+            worst = [float(np.real(x)) for x in d[: 3 + (1 if unc.servo_p else 0)]]
+            if unc.delay_max_s:
+                worst.append({"abs": float(abs(d[-1])), "phase_deg": float(np.degrees(np.angle(d[-1])))})
+        out[key] = {
+            "upper": float(up),
+            "lower": float(lo),
+            "peak_frequency_rad_s": float(w_up),
+            "lower_frequency_rad_s": float(lo_w),
+            "gap": float((up - lo) / up) if up > 0 else 0.0,
+            "worst": worst,
+        }
+        out.setdefault("curves", {})[key] = {"omega": omega, "upper": curve}
+    return out
+
+
+def predict_flight(c, axis, spec: FlownSpec, scenario, curves: dict) -> dict:
+    """The exactly sampled linear prediction of a scenario's flight of the coefficient file ``c``
+    (rate mode; the setpoint of the flown ``curves``, the scenario's ``disturbance_step`` events;
+    gusts, turbulence, noise and the limits are not in it), in the flight metrics' definitions:
+    ``overshoot_pct`` of the axis's first step, ``peak_actuator`` (command), ``peak_deflection``
+    over the flight and ``peak_deflection_step`` over the first step's window; the flown values
+    of the two deflection peaks from ``curves`` beside them (``*_flown``)."""
+    t = np.asarray(curves["t"], float)
+    d = np.zeros_like(t)
+    for e in scenario.events:
+        if e.kind == "disturbance_step" and e.axis in (axis.name, "both"):
+            d[t >= e.time_s - 1e-9] += e.amplitude
+    p = sampled_response((c.A, c.B, c.C, c.D), c.input_names, axis, spec, np.asarray(curves["setpoint"], float), d)
+    steps = sorted(
+        (e for e in scenario.events if e.axis in (axis.name, "both") and e.kind in ("step", "doublet") and e.amplitude),
+        key=lambda e: e.time_s,
+    )
+    out: dict = {
+        "peak_actuator": float(np.max(np.abs(p["u"]))),
+        "peak_deflection": float(np.max(np.abs(p["deflection"]))),
+        "peak_deflection_flown": float(np.max(np.abs(curves["deflection"]))),
+        "overshoot_pct": None,
+        "peak_deflection_step": None,
+        "peak_deflection_step_flown": None,
+        "curves": {"t": t, "y": p["y"], "u": p["u"], "deflection": p["deflection"]},
+    }
+    if steps:
+        s0 = steps[0]
+        later = [e.time_s for e in scenario.events if e.axis in (axis.name, "both") and e.time_s > s0.time_s]
+        w = (t >= s0.time_s - 1e-9) & (t < (min(later) if later else np.inf) - 1e-9)
+        r0 = float(np.asarray(curves["setpoint"])[max(np.flatnonzero(w)[0] - 1, 0)]) if w.any() else 0.0
+        amp = s0.amplitude
+        out["overshoot_pct"] = float(100 * max(0.0, np.max(np.sign(amp) * (p["y"][w] - r0)) / abs(amp) - 1))
+        out["peak_deflection_step"] = float(np.max(np.abs(p["deflection"][w])))
+        out["peak_deflection_step_flown"] = float(np.max(np.abs(np.asarray(curves["deflection"])[w])))
+    return out
+
+
+def loop_frequency_responses(axis, spec: FlownSpec, K, omega=None) -> dict:
+    """The loop ``L = G K_y`` on the design plant and ``G act K_y`` on the flown plant (Padé),
+    with each loop's crossover [rad/s] and phase margin [deg] (first 0 dB crossing)."""
+    omega = np.logspace(-1, 3.5, 800) if omega is None else np.asarray(omega, float)
+    Ky = feedback_part(K)
+    G = nominal_plant(axis)
+    out: dict = {"omega": omega}
+    for name, L in (("design", ct.ss(G * Ky)), ("flown", ct.ss(G * actuator_ss(spec) * Ky))):
+        h = np.asarray(L(1j * omega)).reshape(-1)
+        mag = np.abs(h)
+        ph = np.unwrap(np.angle(h))
+        k = np.flatnonzero((mag[:-1] >= 1) & (mag[1:] < 1))
+        wc = pm = None
+        if k.size:
+            i = int(k[0])
+            f = np.log(mag[i]) / (np.log(mag[i]) - np.log(mag[i + 1]))
+            wc = float(np.exp(np.log(omega[i]) + f * (np.log(omega[i + 1]) - np.log(omega[i]))))
+            phc = ph[i] + f * (ph[i + 1] - ph[i])
+            pm = float(np.degrees((phc + np.pi) % (2 * np.pi)))
+        out[name] = {"mag": mag, "phase_deg": np.degrees(ph), "crossover_rad_s": wc, "phase_margin_deg": pm}
+    return out

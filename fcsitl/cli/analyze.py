@@ -106,6 +106,14 @@ def register(sub) -> None:
     )
     p.add_argument("--seed", type=int, default=0, help="seed of the as-flown flight's noise draws (default 0)")
     p.add_argument("--no-as-flown", action="store_true", help="skip the as-flown flight")
+    p.add_argument(
+        "--plant",
+        choices=("design", "flown"),
+        default=None,
+        help="analyze on the thesis's design plant or on the flown plant (servo, delays, hold; RS/RP µ "
+        "with the servo-bandwidth and delay blocks, and the sampled prediction beside the flight); "
+        "default: the plant the file was designed on",
+    )
     p.add_argument("--json", action="store_true", help="print one JSON object on stdout")
     p.add_argument("-q", "--quiet", action="store_true", help="no progress on stderr")
     p.set_defaults(func=run)
@@ -149,6 +157,22 @@ def write_plots(
     who = f"{method} {axis} ({source})" if source else f"{method} {axis}"
     if res["kind"] == "di":
         made.append(plots.plot_di(res, f"{who}: attitude step", outdir / f"{tag}_step.png"))
+    elif res.get("plant") == "flown":
+        from ..analysis import flown_plots
+
+        made.append(
+            flown_plots.plot_loop_design_vs_flown(
+                res["loops"],
+                f"{who}: loop on the design and the flown plant",
+                outdir / f"{tag}_loop_design_vs_flown.png",
+            )
+        )
+        if "predicted" in (res.get("as_flown") or {}):
+            made.append(
+                flown_plots.plot_predicted_vs_flown(
+                    res["as_flown"], f"{who}: predicted and as flown", outdir / f"{tag}_predicted_vs_flown.png"
+                )
+            )
     else:
         made.append(plots.plot_sensitivity(res, f"{who}: sensitivity vs 1/Wp", outdir / f"{tag}_sensitivity.png"))
         flown = res.get("as_flown") or {}
@@ -170,6 +194,47 @@ def write_plots(
     if "metrics" in res.get("as_flown", {}):
         made.append(plots.plot_as_flown(res, f"{who}: as flown", outdir / f"{tag}_as_flown.png"))
     return [str(p) for p in made]
+
+
+def flown_spec_of(c: schema.Coefficients, af: Airframe, plant: str | None):
+    """The flown plant to analyze ``c`` on (None: the design plant): ``--plant``, else the file's
+    own (``provenance.design_inputs.plant``, its servo and Padé order), with the airframe's numbers."""
+    di = (c.doc.get("provenance") or {}).get("design_inputs") or {}
+    plant = plant or (di.get("plant") if di.get("plant") in ("design", "flown") else "design")
+    if plant != "flown":
+        return None
+    from ..models.flown import DEFAULT_PADE_ORDER, flown_spec
+
+    raw = di.get("flown")
+    fl: dict = raw if isinstance(raw, dict) else {}
+    servo = fl.get("servo", "first_order")
+    order = fl.get("pade_order", DEFAULT_PADE_ORDER)
+    return flown_spec(af, c.axis, servo=servo, pade_order=order, rate_hz=c.sample_rate_hz)
+
+
+def analyze_on_flown(c: schema.Coefficients, af: Airframe, spec, K, *, robust: bool, say) -> dict:
+    """A rate controller on the flown plant: :func:`fcsitl.analysis.flown.analyze_flown`, and RS/RP µ
+    with the servo-bandwidth and delay blocks (:func:`fcsitl.analysis.flown.flown_robust`)."""
+    from ..analysis.flown import analyze_flown, flown_robust, loop_frequency_responses
+    from ..models.flown import flown_uncertainty
+
+    ax = af.axis(c.axis)
+    wu = ax.wu_flown if ax.wu_flown is not None else ax.wu
+    say(f"{c.axis}: nominal performance and transients on the flown plant")
+    res = analyze_flown(ax, spec, K, wu=wu)
+    res["predicted"] = True
+    fr = loop_frequency_responses(ax, spec, K)
+    res["loops"] = fr
+    res["bandwidth"] = {n: {k: fr[n][k] for k in ("crossover_rad_s", "phase_margin_deg")} for n in ("design", "flown")}
+    if robust:
+        unc = flown_uncertainty(af, c.axis, spec)
+        say(f"{c.axis}: µ on the flown plant, blocks δm, δc, δk, {', '.join(unc.names)} and performance")
+        rob = flown_robust(ax, spec, unc, K, wu=wu)
+        res["robust_flown"] = rob
+        for key in ("rs", "rp"):
+            if key in rob:
+                res[key] = rob[key]
+    return res
 
 
 def companion_method(method: str) -> str:
@@ -294,14 +359,30 @@ def run(args) -> int:
     from ..analysis.summary import analyze_controller, json_summary  # python-control: after the refusals
 
     K = controller_of(c)
-    res = analyze_controller(axis, K, c.method, robust=not args.no_robust, progress=say)
+    spec = flown_spec_of(c, af, args.plant)
+    if spec is not None and c.method != "di" and c.input_names in (["rate_error"], ["rate_cmd", "rate"]):
+        res = analyze_on_flown(c, af, spec, K, robust=not args.no_robust, say=say)
+    else:
+        res = analyze_controller(axis, K, c.method, robust=not args.no_robust, progress=say)
     if scn is not None:
         res["as_flown"] = as_flown_of(c, af, scn, args.seed, res, say)
+        if spec is not None and "predicted" in res and "curves" in res["as_flown"]:
+            from ..analysis.flown import predict_flight
+
+            res["as_flown"]["predicted"] = predict_flight(c, axis, spec, scn, res["as_flown"]["curves"])
     summary = json_summary(c.method, c.axis, res, c.doc.get("design"), args.file)
     if "as_flown" in res:
         from ..analysis.nominal import strip_curves
 
         summary["as_flown"] = strip_curves(res["as_flown"])
+    if "robust_flown" in res:
+        from ..analysis.nominal import strip_curves
+
+        summary["plant"] = "flown"
+        summary["flown"] = res["flown"]
+        summary["robust_flown"] = strip_curves(res["robust_flown"])
+    if "bandwidth" in res:
+        summary["bandwidth"] = res["bandwidth"]
     if args.plots:
         limits = (axis.u_min, axis.u_max)
         summary["plots"] = write_plots(res, c.method, c.axis, Path(args.plots), source=args.file, limits=limits)
@@ -339,6 +420,17 @@ def run(args) -> int:
             )
             if key == "rs" and "margin" in r:
                 print(f"  RS margin      {fmt(r['margin'], '.4g')} (worst δ = {r.get('worst_delta')})")
+    if "bandwidth" in summary:
+        b = summary["bandwidth"]
+        print(
+            f"  loop           crossover {fmt(b['design']['crossover_rad_s'], '.4g')} rad/s, phase margin "
+            f"{fmt(b['design']['phase_margin_deg'], '.3g')}° on the design plant; {fmt(b['flown']['crossover_rad_s'], '.4g')} "
+            f"rad/s, {fmt(b['flown']['phase_margin_deg'], '.3g')}° on the flown plant"
+        )
+    if "robust_flown" in summary:
+        print(
+            f"  µ blocks       {', '.join(summary['robust_flown']['blocks'])} (flown plant; performance block for RP)"
+        )
     if "as_flown" in summary:
         print_as_flown(summary["as_flown"])
     return 0
@@ -370,7 +462,14 @@ def print_as_flown(af: dict) -> None:
     lin = af.get("linear") or {}
     small = af.get("linear_range") or {}
     ideal = af.get("ideal_servo") or {}
-    cols = [("linear", lin), ("linear range", small), ("ideal servo", ideal), ("as flown", m)]
+    pred = af.get("predicted") or {}
+    if pred:
+        m = {
+            **m,
+            "peak_deflection": pred.get("peak_deflection_flown"),
+            "peak_deflection_step": pred.get("peak_deflection_step_flown"),
+        }
+    cols = [("linear", lin), ("linear range", small), ("ideal servo", ideal), ("predicted", pred), ("as flown", m)]
     cols = [(n, d) for n, d in cols if d]
     print("  " + " " * 22 + "".join(f"{n:>14s}" for n, _ in cols))
     rows = (
@@ -380,6 +479,11 @@ def print_as_flown(af: dict) -> None:
         ("recovery_s", "recovery (10 %) s", ".3g"),
         ("peak_actuator", "peak command", ".3g"),
         ("saturation_s", "saturated s", ".3g"),
+        *(
+            (("peak_deflection_step", "step peak deflection", ".3g"), ("peak_deflection", "peak deflection", ".3g"))
+            if pred
+            else ()
+        ),
     )
     for key, label, spec in rows:
         vals = []
@@ -400,7 +504,15 @@ def print_as_flown(af: dict) -> None:
             f"(growth {fmt(st['linear_growth_rate_1_s'], '.3g')} 1/s), measured growth {fmt(st['growth_rate_1_s'], '.3g')} 1/s"
         )
     print(
-        "    (linear: the design model; linear range: the flown loop with an ideal servo and every event at "
+        "    (linear: the design model"
+        + (" (the file's: the flown plant with the Padé delay)" if pred else "")
+        + "; linear range: the flown loop with an ideal servo and every event at "
         f"{fmt(small.get('amplitude_scale'), 'g')} of its size, its peak command scaled back; ideal servo: "
-        "no servo lag or slew limit)"
+        "no servo lag or slew limit"
+        + (
+            "; predicted: the flown plant sampled exactly, linear, the scenario's steps and disturbance steps"
+            if pred
+            else ""
+        )
+        + ")"
     )

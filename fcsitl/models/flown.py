@@ -232,3 +232,138 @@ def flown_generalized_plant(
         outputs=["pertout_m", "pertout_c", "pertout_k", "e_p", "e_u", "y"],
         name=f"Pflown_{axis.name}",
     )
+
+
+# ---------------------------------------------------------------------------------------------
+# The flown plant's own uncertainty: servo bandwidth and delay beside (δm, δc, δk)
+
+
+@dataclass(frozen=True)
+class FlownUncertainty:
+    """The extra uncertain blocks of the flown plant (from the airframe's ranges)."""
+
+    servo_p: float  #: servo bandwidth ws = ws0 (1 + servo_p δs), |δs| <= 1 (0: no block)
+    delay_max_s: float  #: |delay − nominal| <= delay_max_s: complex multiplicative block (0: no block)
+    delay_weight_gain: float  #: k of W_d(s) = k θ s / (θ s / 2 + 1), covering |1 − e^{−jωθ}| for |θ| <= θmax
+
+    @property
+    def names(self) -> tuple[str, ...]:
+        return (("delta_servo",) if self.servo_p else ()) + (("delta_delay",) if self.delay_max_s else ())
+
+    def as_dict(self) -> dict:
+        return {**asdict(self), "blocks": list(self.names)}
+
+
+def delay_weight_gain(theta_s: float, n: int = 4000) -> float:
+    """The smallest ``k`` with ``|k θ jω / (θ jω / 2 + 1)| >= max_{|t| <= θ} |1 − e^{−jωt}|`` on a grid
+    of ``ωθ`` in [1e-3, 1e3] (scale-free: the same for every ``θ``), rounded up by 0.1 %."""
+    x = np.logspace(-3, 3, n)  # ω θ
+    need = np.where(x < np.pi, np.abs(1 - np.exp(-1j * x)), 2.0)
+    have = np.abs(x / (1j * x / 2 + 1))
+    return float(np.max(need / have) * 1.001) if theta_s > 0 else 0.0
+
+
+def flown_uncertainty(af: Airframe, axis: str, spec: FlownSpec) -> FlownUncertainty:
+    """The servo-bandwidth and delay blocks of ``axis`` from the airframe's ranges.
+
+    Raises
+    ------
+    DesignError
+        A servo-bandwidth range with a second-order servo (the block is the first-order lag's).
+    """
+    lo, hi = af.axis(axis).servo_bandwidth_range
+    ws0 = af.axis(axis).servo_bandwidth
+    if spec.servo != "first_order" and (lo, hi) != (ws0, ws0):
+        raise DesignError(
+            f"'axes.{axis}.actuator.servo_bandwidth_range_rad_s' is a first-order servo's range: "
+            "µ with --servo second_order has no servo block (drop the range or use --servo first_order)"
+        )
+    p = max(hi - ws0, ws0 - lo) / ws0 if spec.servo == "first_order" else 0.0
+    dlo, dhi = af.transport_delay_range_s
+    th = max(dhi - af.transport_delay_s, af.transport_delay_s - dlo)
+    return FlownUncertainty(servo_p=float(p), delay_max_s=float(th), delay_weight_gain=delay_weight_gain(th))
+
+
+def flown_uncertain_plant(
+    axis: Axis, spec: FlownSpec, unc: FlownUncertainty, wp: Weight | None = None, wu: Weight | None = None
+) -> ct.StateSpace:
+    """The flown generalized plant with the extra blocks: inputs ``[pertin(3), pertin_servo?,
+    pertin_delay?, d, u]``, outputs ``[pertout(3), pertout_servo?, pertout_delay?, e_p, e_u, y]``.
+
+    ``u`` → Padé of the nominal delay → ``v``; the applied command ``v + w_d`` with
+    ``w_d = Δd z_d``, ``z_d = W_d v`` (a delay change within ``±delay_max_s``: complex block);
+    first-order servo ``d' = ws0 (v + w_d − d) + ws0 p w_s``, ``z_s = v + w_d − d``, ``w_s = δs z_s``
+    (real block; a second-order servo is nominal); the rate model's LFT as in
+    :func:`flown_generalized_plant`.
+    """
+    G = ct.ss(mds_lft(axis))
+    Pd = delay_ss(spec)
+    Wp = weight_ss(wp or axis.wp)
+    Wu = weight_ss(wu or axis.wu)
+    names_in = ["pertin_m", "pertin_c", "pertin_k"]
+    names_out = ["pertout_m", "pertout_c", "pertout_k"]
+    syss = []
+    G = ct.ss(G.A, G.B, G.C, G.D, inputs=["wm", "wc", "wk", "defl"], outputs=["zm", "zc", "zk", "x"], name="G")
+    syss.append(ct.ss(Pd.A, Pd.B, Pd.C, Pd.D, inputs=["u"], outputs=["v"], name="pade"))
+    if unc.delay_max_s:
+        th, k = unc.delay_max_s, unc.delay_weight_gain
+        Wd = ct.ss(ct.tf([k * th, 0.0], [th / 2, 1.0]))
+        syss.append(ct.ss(Wd.A, Wd.B, Wd.C, Wd.D, inputs=["v"], outputs=["zd"], name="Wd"))
+        syss.append(ct.ss([], [], [], [[1.0, 1.0]], inputs=["v", "wd"], outputs=["ua"], name="sum_d"))
+    else:
+        syss.append(ct.ss([], [], [], [[1.0]], inputs=["v"], outputs=["ua"], name="sum_d"))
+    if spec.servo == "first_order":
+        w0, p = spec.servo_wn_rad_s, unc.servo_p
+        srv = ct.ss(
+            [[-w0]],
+            [[w0, w0 * p]],
+            [[1.0], [-1.0]],
+            [[0.0, 0.0], [1.0, 0.0]],
+            inputs=["ua", "ws"],
+            outputs=["defl", "zs"],
+            name="servo",
+        )
+    else:
+        S = servo_ss(spec)
+        srv = ct.ss(
+            S.A,
+            np.hstack([np.asarray(S.B), np.zeros((S.nstates, 1))]),
+            np.vstack([np.asarray(S.C), np.zeros((1, S.nstates))]),
+            np.zeros((2, 2)),
+            inputs=["ua", "ws"],
+            outputs=["defl", "zs"],
+            name="servo",
+        )
+    syss.append(srv)
+    syss.append(ct.ss(Wp.A, Wp.B, Wp.C, Wp.D, inputs=["xd"], outputs=["e_p"], name="Wp"))
+    syss.append(ct.ss(Wu.A, Wu.B, Wu.C, Wu.D, inputs=["u"], outputs=["e_u"], name="Wu"))
+    syss.append(ct.ss([], [], [], [[1.0, 1.0], [-1.0, -1.0]], inputs=["x", "d"], outputs=["xd", "y"], name="meas"))
+    ext_in = ["wm", "wc", "wk"]
+    ext_out = ["zm", "zc", "zk"]
+    if unc.servo_p and spec.servo == "first_order":
+        ext_in.append("ws")
+        ext_out.append("zs")
+        names_in.append("pertin_servo")
+        names_out.append("pertout_servo")
+    else:
+        syss.append(ct.ss([], [], [], [[0.0]], inputs=["zero"], outputs=["ws"], name="no_ws"))
+    if unc.delay_max_s:
+        ext_in.append("wd")
+        ext_out.append("zd")
+        names_in.append("pertin_delay")
+        names_out.append("pertout_delay")
+    P = ct.interconnect(
+        [G, *syss],
+        inplist=[*ext_in, "d", "u"],
+        outlist=[*ext_out, "e_p", "e_u", "y"],
+        check_unused=False,
+    )
+    return ct.ss(
+        P.A,
+        P.B,
+        P.C,
+        P.D,
+        inputs=[*names_in, "d", "u"],
+        outputs=[*names_out, "e_p", "e_u", "y"],
+        name=f"Punc_{axis.name}",
+    )

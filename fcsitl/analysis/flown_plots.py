@@ -2,7 +2,23 @@
 
 from __future__ import annotations
 
-from .plots import _save, plt
+from pathlib import Path
+
+import matplotlib
+
+matplotlib.use("Agg")
+import matplotlib.pyplot as plt  # noqa: E402
+
+from ..figures import lay_out  # noqa: E402
+
+
+def _save(fig, path) -> Path:
+    path = Path(path)
+    path.parent.mkdir(parents=True, exist_ok=True)
+    lay_out(fig)
+    fig.savefig(path, dpi=110)
+    plt.close(fig)
+    return path
 
 
 def plot_loop_design_vs_flown(fr: dict, title: str, path):

@@ -180,7 +180,7 @@ def scenario_windows(scn) -> dict[str, AxisWindows]:
         if dists and dists[0].amplitude != 0:
             e = dists[0]
             dist = (e.time_s, e.amplitude, _window_end(scn, ax, e.time_s))
-        last = max((e.time_s for e in scn.events if e.axis == ax), default=0.0)
+        last = max([e.time_s for e in scn.events if e.axis == ax] + [scn.sweeps_end_s])  # a sweep: tail after it
         scale = max((abs(e.amplitude) for e in scn.events if e.axis == ax), default=0.0)
         out[ax] = AxisWindows(step, dist, last, scale, float(scn.duration_s))
     return out

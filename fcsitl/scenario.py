@@ -233,6 +233,13 @@ class Scenario:
     #: the ``kind = "sysid"`` events, in time order (not among :attr:`events`)
     sweeps: tuple[Sweep, ...] = ()
 
+    @property
+    def sweeps_end_s(self) -> float:
+        """When the last sysid chirp ends (0 without one) [s]: the stability tail starts after it."""
+        from firmware_model.control.sysid import START_DELAY_S
+
+        return max((s.time_s + START_DELAY_S + s.record_s for s in self.sweeps), default=0.0)
+
     def setpoint_events(self, axis: str) -> list[Event]:
         return [e for e in self.events if e.axis == axis and e.kind in SETPOINT_KINDS]
 

@@ -70,13 +70,15 @@ def injection_table(scn: Scenario, rate_hz: float, t_s: np.ndarray) -> np.ndarra
     return out
 
 
-def planned_sweep_params(scn: Scenario) -> dict[str, int]:
-    """Parameter -> how often the scenario's sysid events set it while armed (the verdict's plan)."""
-    out: dict[str, int] = {}
-    for sw in scn.sweeps:
-        for name in sweep_params(sw):
-            out[name] = out.get(name, 0) + 1
-    return out
+def planned_sweep_params(scn: Scenario, attempts: int | None = None) -> dict[str, int]:
+    """Parameter -> how often the scenario's sysid events set it while armed (the verdict's
+    plan): once per sweep, or ``attempts`` times (the plant's count of the datagrams it sent,
+    one per sweep plus a re-send after a lost answer; each sets every SID_* parameter)."""
+    if not scn.sweeps:
+        return {}
+    names = sweep_params(scn.sweeps[0])
+    n = len(scn.sweeps) if attempts is None else max(int(attempts), len(scn.sweeps))
+    return {name: n for name in names}
 
 
 __all__ = ["KIND_INDEX", "entry_cycle", "injection_table", "planned_sweep_params", "sweep_params"]

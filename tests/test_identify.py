@@ -32,7 +32,7 @@ from firmware_model.params import ParamTable, sysid_specs
 SWEEP = """
 [scenario]
 name = "sweep"
-duration_s = 30.0
+duration_s = 34.0
 mode = "rate"
 [[events]]
 kind = "sysid"
@@ -67,6 +67,8 @@ def test_sweep_event_parsed_and_round_tripped():
     p = sweep_params(sw)
     assert p["SID_AXIS"] == 8 and p["SID_MAGNITUDE"] == pytest.approx(math.degrees(0.15))
     assert planned_sweep_params(scn) == {k: 1 for k in p}
+    assert planned_sweep_params(scn, 2) == {k: 2 for k in p}  # a re-sent datagram is planned too
+    assert scn.sweeps_end_s == 1.0 + START_DELAY_S + 27.0
 
 
 @pytest.mark.parametrize(
@@ -79,7 +81,7 @@ def test_sweep_event_parsed_and_round_tripped():
         ({"f_stop_hz": 0.2}, "events[0].f_stop_hz"),
         ({"fade_in_s": 25.0}, "events[0].fade_in_s"),
         ({"record_s": 300.0}, "events[0].record_s"),
-        ({"record_s": 29.5}, "after scenario.duration_s"),
+        ({"record_s": 33.5}, "after scenario.duration_s"),
         ({"fade_out_s": 6.0}, "events[0].fade_out_s"),
         ({"record_s": 5.0, "f_start_hz": 0.3}, "start dwell"),
         ({"magnitude": 2.0, "injection": "actuator"}, "actuator range"),
@@ -98,7 +100,7 @@ def test_sweep_event_keys_refused_in_one_line(change, needle):
 def test_injection_table_is_the_firmware_law():
     scn = loads_scenario(SWEEP)
     rate = 400.0
-    t = np.round(np.arange(int(30 * rate)) * 1e6 / rate) * 1e-6
+    t = np.round(np.arange(int(34 * rate)) * 1e6 / rate) * 1e-6
     inj = injection_table(scn, rate, t)
     sw = scn.sweeps[0]
     table = ParamTable(sysid_specs())
@@ -199,6 +201,30 @@ def test_airframe_file_is_the_schema_and_carries_the_intervals(tmp_path):
     assert lo < rep["natural_frequency_rad_s"]["value"] < hi and "delay_s" in rep
     (tmp_path / "a.toml").write_text(text)
     assert load_airframe(tmp_path / "a.toml").axis("pitch").wn == p.wn
+
+
+def test_figures_drawn_and_audited(tmp_path, monkeypatch):
+    """Bode with coherence and the time-domain check: titled, labelled with units, the
+    coherence guideline in the legend (fcsitl.figures.audit), whole PNGs under their names."""
+    from fcsitl import figures as fs
+    from fcsitl.identify import figures
+
+    problems = []
+    real = fs.save
+
+    def audited(fig, target, **kw):
+        problems.extend(fs.audit(fig))
+        return real(fig, target, **kw)
+
+    monkeypatch.setattr(fs, "save", audited)
+    res = pipeline.identify_segment(closed_loop(), Servo("first_order", bandwidth_rad_s=SERVO_BW))
+    res.check = pipeline.time_check(res.fit, closed_loop(seed=2), held_out=True)
+    a = figures.bode(res, tmp_path / "bode_pitch.png")
+    b = figures.time_check(res, tmp_path / "timecheck_pitch.png")
+    assert problems == []
+    for f in (a, b):
+        assert open(f, "rb").read(8) == b"\x89PNG\r\n\x1a\n"
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["bode_pitch.png", "timecheck_pitch.png"]
 
 
 # ------------------------------------------------------------------ readers
@@ -326,3 +352,24 @@ def test_sitl_sweep_identified_end_to_end(tmp_path):
     )
     assert r.returncode == 2 and "no sweep of roll" in r.stderr and len(r.stderr.strip().splitlines()) == 1
     assert not (tmp_path / "no.toml").exists()
+
+
+@pytest.mark.slow
+def test_batch_sweeps_cover_the_truth():
+    """The CI-sized coverage check of tools/identify_accuracy.py: 12 seeded sweeps of heli_a
+    (pitch wn 14 rad/s, zeta 0.3, K 1.3, 45 rad/s servo, 6 ms delay, gyro noise 0.01 rad/s,
+    turbulence 0.02 rad/s) flown in the batch simulator with a PI rate loop; each parameter's
+    95 % interval must hold the truth in at least 10 of the 12 (fixed seeds: deterministic)."""
+    import importlib.util
+    from pathlib import Path
+
+    spec = importlib.util.spec_from_file_location(
+        "identify_accuracy", Path(__file__).resolve().parents[1] / "tools" / "identify_accuracy.py"
+    )
+    ia = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(ia)
+    r = ia.run_case("heli_a", 12, 30.0)
+    assert r["failed"] == 0
+    for name, p in r["params"].items():
+        assert p["coverage"] >= 10 / 12, (name, p)
+        assert abs(p["median_error"]) <= ia.TOL[name][1], (name, p)

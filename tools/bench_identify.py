@@ -77,6 +77,7 @@ def write_tlog(path: Path, seg) -> None:
     sim = mavlink.MAVLink(None, 1, 51)
     fw = mavlink.MAVLink(None, 1, 1)
     out = bytearray()
+    freq = np.geomspace(seg.f_band[0], seg.f_band[1], len(seg.t))  # the log's frequency channel
     for k in range(len(seg.t)):
         t = int(round(seg.t[k] * 1e6))
         stamp = t.to_bytes(8, "big")
@@ -85,7 +86,7 @@ def write_tlog(path: Path, seg) -> None:
             sim
         )
         c = [0.0] * 16
-        c[1], c[8], c[9], c[10] = float(seg.u[k]), float(seg.r[k]), 1.0, 8.0
+        c[1], c[8], c[9], c[10] = float(seg.u[k]), float(seg.r[k]), float(freq[k]), 8.0
         out += stamp + fw.hil_actuator_controls_encode(t, c, 160, 1).pack(fw)
     path.write_bytes(bytes(out))
 

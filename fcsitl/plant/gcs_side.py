@@ -43,6 +43,7 @@ class GcsSide:
         self.parser = signing.SecureMAVLink(None)
         self.parser.robust_parsing = True
         self.signer = None
+        self.sweep_attempts = 0  #: SID_* datagrams sent (the verdict's planned parameter changes)
         if key is not None:  # sign what goes out (one clock for every frame), take only what is signed
             signing.setup_receiver(self.parser, key)
             self.signer = fastpath.FrameSigner(hashlib.sha256(key), signing.now_timestamp)
@@ -145,6 +146,7 @@ class GcsSide:
                 )
             )
             self._send(b"".join(self._pack(m) for m in msgs) + self.barrier_request())
+            self.sweep_attempts += 1
             ack = self._wait(
                 lambda m: m.get_type() == "COMMAND_ACK" and m.command == mavlink.MAV_CMD_DO_SET_MODE, timeout
             )

@@ -135,6 +135,8 @@ class LinkStats:
     arm_wait_s: float = 0.0
     setpoints_sent: int = 0
     hold_keepalives: int = 0  #: cycle-0 re-sends while waiting for arming (keep the link healthy)
+    #: datagrams that set a sysid event's SID_* parameters (one per sweep, more after a lost answer)
+    sysid_attempts: int = 0
     aborted: str = ""
     extra: dict = field(default_factory=dict)
 
@@ -402,8 +404,11 @@ class Simulator:
         None when the firmware did not confirm the setpoint (the flight must end)."""
         sp, frames = self.core.packets(k)
         sweep = self.sweeps.get(k)
-        if sweep is not None and self.gcs is not None and not self.gcs.start_sweep(sweep):
-            return None  # the firmware did not confirm the SysID mode: the flight must end
+        if sweep is not None and self.gcs is not None:
+            ok = self.gcs.start_sweep(sweep)
+            self.stats.sysid_attempts = self.gcs.sweep_attempts
+            if not ok:
+                return None  # the firmware did not confirm the SysID mode: the flight must end
         if sp is not None:
             self.stats.setpoints_sent += 1
             if self.gcs is not None and self.cfg.setpoint_link == "gcs":

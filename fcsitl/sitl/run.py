@@ -448,7 +448,7 @@ class SitlRun:
             run_plan=verdict.RunPlan(
                 setpoint_link=opts.setpoint_link,
                 planned_servo_failsafe=opts.can_status_off_after is not None,
-                planned_params=planned_sweep_params(self.scn),  # a sysid event's SID_* parameters
+                planned_params=planned_sweep_params(self.scn, pstats.get("sysid_attempts")),  # a sweep's SID_*
             ),
             pstats=pstats,
             fstats=fstats,

@@ -10,7 +10,6 @@ from __future__ import annotations
 import re
 from dataclasses import dataclass
 
-import firmware_model.coeffs as schema
 from firmware_model.coeffs import Coefficients
 
 from .. import __version__
@@ -29,7 +28,7 @@ class ExportedController:
     source: str
     coeffs: Coefficients
     realization: str
-    ss: StateSpaceRealization
+    ss: StateSpaceRealization | None  #: None for a PID law
     sos: SosRealization | None
     precision: str
     accuracy: Accuracy
@@ -48,7 +47,11 @@ class ExportedController:
             "order": self.coeffs.order,
             "inputs": self.coeffs.input_names,
             "realization": realization_tag_of(self),
-            "realization_note": (self.sos.note if self.sos is not None else self.ss.note),
+            "realization_note": (
+                self.sos.note
+                if self.sos is not None
+                else (self.ss.note if self.ss is not None else "the PID law itself (firmware_model.control.pid)")
+            ),
             "precision": self.precision,
             "files": sorted(self.files),
             "max_err_u": a.max_err_u,
@@ -64,6 +67,8 @@ class ExportedController:
 
 
 def realization_tag_of(e: ExportedController) -> str:
+    if e.ss is None:  # a PID law, exported as its own code
+        return f"law-{e.coeffs.law.type if e.coeffs.law else '?'}"
     return "sos-df2t" if e.sos is not None else f"ss-{e.ss.form}"
 
 
@@ -157,10 +162,7 @@ def export_one(
     if tol_u is not None and not (tol_u > 0):
         raise ExportError(f"--tol must be a positive number, got {tol_u!r}")
     if coeffs.law is not None:
-        try:
-            schema.refuse_law(coeffs, "the C export (until it generates PID laws)")
-        except schema.CoefficientFileError as e:
-            raise ExportError(str(e)) from None
+        return _export_law(coeffs, name, realization, precision, tol_u)
     seq = reference_sequence(coeffs)
     try:
         ss = state_space_realization(coeffs.A, coeffs.B, coeffs.C, coeffs.D, coeffs.L, ss_form)
@@ -206,6 +208,57 @@ def export_one(
     except ExportError as e:
         raise ExportError(f"{src}: {e}") from None
     return ExportedController(name, src, coeffs, realization, ss, sos, precision, acc, seq, files)
+
+
+def _unit(coeffs, name: str, precision: str, ss, sos, acc: Accuracy, seq: TestSequence, runtime: str) -> CUnit:
+    doc = coeffs.doc
+    out = doc["outputs"][0]
+    rate = doc.get("actuator", {}).get("rate_limit_per_s")
+    return CUnit(
+        name=name,
+        precision=precision,
+        source=coeffs.source,
+        sha256=coeffs.sha256,
+        schema_version=int(doc.get("schema_version")),
+        fcsitl_version=__version__,
+        method=str(doc["method"]),
+        axis=str(doc["axis"]),
+        airframe=str(doc.get("airframe", "")),
+        sample_rate_hz=coeffs.sample_rate_hz,
+        dt=coeffs.dt,
+        u_min=coeffs.u_min,
+        u_max=coeffs.u_max,
+        rate_limit_per_s=float(rate) if isinstance(rate, (int, float)) else None,
+        inputs=[(i["name"], i.get("unit", "")) for i in doc["inputs"]],
+        output=(str(out.get("name", "u")), str(out.get("unit", ""))),
+        ss=ss,
+        sos=sos,
+        accuracy=acc,
+        sequence=seq,
+        runtime=runtime,
+    )
+
+
+def _export_law(coeffs, name: str, realization: str, precision: str, tol_u: float | None) -> ExportedController:
+    """A file's PID ``law`` as C (:mod:`fcsitl.export.lawgen`): the law itself, not its linearization."""
+    from .lawgen import assess_law, law_sequence, render_law_header, render_law_source
+
+    src = coeffs.source
+    if realization != "ss":
+        raise ExportError(
+            f"{src}: 'law' {coeffs.law.type!r}: --realization {realization} is for state-space controllers; "
+            "a PID law is exported as its own code (leave --realization at ss)"
+        )
+    seq = law_sequence(coeffs)
+    acc = assess_law(coeffs, seq, precision, tol_u)
+    enforce(acc, src)
+    unit = _unit(coeffs, name, precision, None, None, acc, seq, f"firmware_model.control.pid ({coeffs.law.type})")
+    files = {
+        f"{name}.h": render_law_header(unit, coeffs),
+        f"{name}.c": render_law_source(unit, coeffs),
+        f"{name}_selftest.c": render_selftest(unit),
+    }
+    return ExportedController(name, src, coeffs, "law", None, None, precision, acc, seq, files)
 
 
 def export_c(

@@ -80,6 +80,8 @@ class CUnit:
     sos: SosRealization | None
     accuracy: Accuracy
     sequence: TestSequence
+    #: the float64 reference the self-test compares with
+    runtime: str = "firmware_model.control.statespace.StateSpaceController"
 
     @property
     def ctype(self) -> str:
@@ -441,7 +443,7 @@ def render_selftest(u: CUnit) -> str:
     return (
         f"/* {N}_selftest.c -- self-test of {N}.c, exported by fcsitl {_comment_safe(u.fcsitl_version)}.\n"
         f" * Feeds the stored input sequence and compares every output with the float64 Python runtime\n"
-        f" * (firmware_model.control.statespace.StateSpaceController on {_comment_safe(u.source)}).\n"
+        f" * ({_comment_safe(u.runtime)} on {_comment_safe(u.source)}).\n"
         f" * Sequence: {_comment_safe(seq.description)}.\n"
         f" * Prints the max error; exits 1 if it exceeds {N.upper()}_SELFTEST_TOL, if an output is not\n"
         f" * finite, or if {N}_reset does not restore the initial behaviour bit for bit.\n"

@@ -21,7 +21,17 @@ import numpy as np
 
 from ..airframe import resolve_axis
 from ..errors import FcsitlError
-from .mu import RS_BLOCKS, FrequencyResponder, all_rank_one, mu_lower, mu_upper, rank_one_lp, refine_peak
+from .mu import (
+    RS_BLOCKS,
+    FrequencyResponder,
+    all_rank_one,
+    bounds_entry,
+    check_bounds,
+    mu_lower,
+    mu_upper,
+    rank_one_lp,
+    refine_peak,
+)
 
 __all__ = [
     "default_omega",
@@ -134,15 +144,15 @@ def robstab_M(M11: ct.StateSpace, omega=None, *, M: ct.StateSpace | None = None,
         up_ab = upper
         mu_pk = lower
         method = "AB13MD upper, power-iteration lower (M11 not rank one)"
+    chk = check_bounds(upper, lower, what="RS µ", upper_of="AB13MD", lower_of="power iteration")
+    upper = chk["upper"]  # in order: a crossed upper bound is raised to the lower (check_bounds)
     res = {
         "upper": float(upper),
         "lower": float(lower),
         "peak_frequency_rad_s": float(wpk),
-        "margin": float(1.0 / upper) if upper > 0 else float("inf"),
-        "margin_bounds": [
-            float(1.0 / upper) if upper > 0 else float("inf"),
-            float(1.0 / lower) if lower > 0 else float("inf"),
-        ],
+        "margin": float(chk["margin"]),
+        "margin_bounds": [float(x) for x in chk["margin_bounds"]],
+        "bounds_check": bounds_entry(chk),
         "worst_delta": [float(x) for x in delta],
         "gap": float((upper - lower) / upper) if upper > 0 else 0.0,
         "exact": bool(exact),

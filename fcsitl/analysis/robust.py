@@ -25,6 +25,8 @@ from ..errors import FcsitlError
 from .mu import (
     RP_BLOCKS,
     FrequencyResponder,
+    bounds_entry,
+    check_bounds,
     mu_lower,
     power_lower_batch,
     refine_peak,
@@ -87,6 +89,7 @@ def robust_analysis_M(
             "peak_frequency_rad_s",
             "margin",
             "margin_bounds",
+            "bounds_check",
             "worst_delta",
             "gap",
             "poles_check",
@@ -95,6 +98,8 @@ def robust_analysis_M(
             "method",
         )
     }
+    rp_chk = check_bounds(rp_up, rp_lo, what="RP µ", upper_of="AB13MD", lower_of="vertices and power iteration")
+    rp_up = rp_chk["upper"]
     return {
         "np_peak": {"peak": float(np_pk), "peak_frequency_rad_s": float(np_w)},
         "rs": rs_out,
@@ -105,6 +110,7 @@ def robust_analysis_M(
             "lower_frequency_rad_s": float(rp_lo_w),
             "gap": float((rp_up - rp_lo) / rp_up) if rp_up > 0 else 0.0,
             "det_check": det,
+            "bounds_check": bounds_entry(rp_chk),
             "method": "AB13MD (padded 2x2 performance block) upper; lower: real-parameter vertices + power "
             "iteration on the grid, worst-case-gain polish at the peak when needed",
         },

@@ -10,6 +10,7 @@ import argparse
 from pathlib import Path
 from typing import TYPE_CHECKING
 
+from ..defaults import TYPICAL_COUPLING_KEY
 from ..errors import FcsitlError
 from ._common import EXIT_USAGE, INTERRUPTED_MEANING, USAGE_MEANING, add_airframe, fmt, print_json, progress
 
@@ -302,6 +303,11 @@ def run_pair(args) -> int:
     check_pair_options(args)
     loaded = [schema.load(f) for f in files]
     af = airframe_of(loaded[0], args.airframe)
+    if args.coupling_scale is not None and not any(af.plant.rotor.typical_coupling.values()):
+        raise FcsitlError(
+            f"--coupling-scale scales the typical coupling '{TYPICAL_COUPLING_KEY}' (A_b, B_a), which "
+            f"{af.source or af.name} does not give (or gives as zero): there is nothing to scale"
+        )
     sens = af.plant.sensor
     n_lat = sens.latency_samples if args.latency_samples is None else args.latency_samples
     if n_lat / sens.sample_rate_hz > MAX_PAIR_DELAY_S:

@@ -14,7 +14,7 @@ from firmware_model.axes import ARRAY_ORDER
 
 from ...errors import FcsitlError
 from ...models.rotor import lft_arrays, perturbed_rotor
-from ..mu import Block, mu_lower, mu_real_rank_one, mu_upper, refine_peak
+from ..mu import Block, bounds_entry, check_bounds, mu_lower, mu_real_rank_one, mu_upper, refine_peak
 from .limits import Setup, build_plant, loop_radius
 from .loop import close_pair, spectral_radius
 from .margins import default_omega, dfreq
@@ -207,5 +207,21 @@ def mu_coupled(s: Setup, *, coupling_ranges=None, omega=None, vertex_search: boo
             best, best_q = a, q
     res["lower"] = float(1.0 / best) if math.isfinite(best) else 0.0
     res["worst_delta"] = None if best_q is None else [float(x) for x in best * best_q]
-    res["margin_bounds"] = [res["margin"], float(best)]
+    # the upper bound is of the sampled-port approximation, the lower of the exact loop: they
+    # may cross; the exact loop's destabilizing scale then decides (the safe, smaller margin)
+    chk = check_bounds(
+        pk,
+        res["lower"],
+        what="coupled µ",
+        upper_of="AB13MD on the loop with sampled perturbation ports",
+        lower_of="the exactly discretized loop",
+    )
+    res["upper"] = float(chk["upper"])
+    res["margin"] = float(chk["margin"])
+    res["margin_bounds"] = [float(x) for x in chk["margin_bounds"]]
+    res["bounds_check"] = bounds_entry(chk)
+    if chk["note"] is not None:
+        res["bounds_check"]["note"] += (
+            f"; the exactly discretized loop has spectral radius >= 1 at {best:.6g} x the worst direction"
+        )
     return res

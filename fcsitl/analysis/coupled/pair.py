@@ -13,6 +13,7 @@ import numpy as np
 from firmware_model.axes import ARRAY_ORDER
 
 from ...airframe import Airframe
+from ...defaults import airframe_defaults, coupling_missing
 from ...models.rotor import rotor_params
 from .limits import Setup, build_plant, coupling_limit, latency_limit, servo_limit
 from .loop import close_pair, load_pair, marginal_poles, spectral_radius
@@ -131,6 +132,7 @@ def _analyze_pair(
             "typical_coupling": dict(airframe.plant.rotor.typical_coupling),
             "typical_coupling_source": airframe.plant.rotor.typical_source,
         },
+        "defaults": airframe_defaults(airframe),
         "stable": bool(rho < 1.0),
         "spectral_radius": rho,
         "marginal_poles_at_1": s.marginal,
@@ -144,9 +146,12 @@ def _analyze_pair(
     res["disk_margins"] = dm
     say("coupling, servo and latency limits (bisection on closed-loop poles)")
     limits: dict = {}
-    if any(airframe.plant.rotor.typical_coupling.values()):
+    missing = coupling_missing(airframe)
+    if missing is None:
         # (the opposite sign gives the same limit when the laws are decoupled: p -> -p mirrors it)
         limits["coupling_scale"] = coupling_limit(s, sign=1.0)
+    else:
+        limits["coupling_scale"] = {"limit": None, "not_computed": missing}
     if cfg.servo != "ideal":
         limits["servo"] = servo_limit(s)
     limits["gyro_latency"] = latency_limit(s)
@@ -154,12 +159,14 @@ def _analyze_pair(
     if mu:
         say("µ of the coupled loop")
         m = mu_coupled(s, vertex_search=vertex_search)
+        if missing is not None:
+            m["coupling_not_uncertain"] = missing
         res["curves"]["mu"] = {"omega": m.pop("omega"), "upper": m.pop("upper_curve")}
         res["mu"] = m
     if steps:
         say("step responses")
         fam = {"as flown": s}
-        if any(airframe.plant.rotor.typical_coupling.values()):
+        if missing is None:
             typ = airframe.plant.rotor.typical_coupling
             fam["typical coupling"] = replace(s, rotor=s.rotor.with_coupling(**typ))
             lim = limits["coupling_scale"]["limit"]

@@ -52,7 +52,9 @@ def format_report(res: dict) -> str:
     lim = res.get("limits", {})
     if "coupling_scale" in lim:
         cl = lim["coupling_scale"]
-        if math.isfinite(cl["limit"]):
+        if cl.get("not_computed"):
+            lines.append(f"  coupling limit not computed: {cl['not_computed']}")
+        elif math.isfinite(cl["limit"]):
             lines.append(f"  coupling limit {_f(cl['limit'])} x typical (A_b {_f(cl['A_b'])}, B_a {_f(cl['B_a'])})")
         else:
             lines.append(f"  coupling limit none found up to {_f(cl['searched_to'])} x typical")
@@ -77,10 +79,19 @@ def format_report(res: dict) -> str:
         )
     if "mu" in res:
         m = res["mu"]
+        lo_m, hi_m = m.get("margin_bounds", [m["margin"], None])
         lines.append(
             f"  RS µ           upper {_f(m['upper'])} at {_f(m['peak_frequency_rad_s'])} rad/s, lower {_f(m['lower'])} "
-            f"({len(m['blocks'])} real parameters; margin {_f(m['margin'])})"
+            f"({len(m['blocks'])} real parameters; margin {_f(m['margin'])}, bounds [{_f(lo_m)}, {_f(hi_m)}])"
         )
+        chk = m.get("bounds_check") or {}
+        if chk.get("note"):
+            lines.append(f"  bounds check   {chk['note']}")
+    said = {"plant.rotor.typical_coupling"} if lim.get("coupling_scale", {}).get("not_computed") else set()
+    for d in res.get("defaults", []):
+        if d["key"] in said:  # the coupling-limit line said it already
+            continue
+        lines.append(f"  default        {d['key']}: {d['default']} ({d['means']})")
     return "\n".join(lines)
 
 
@@ -106,6 +117,8 @@ def comparison_markdown(comp: dict, figures: dict | None = None) -> str:
         lim = r["limits"]
         cs = lim.get("coupling_scale", {})
         cl = cs.get("limit")
+        if cs.get("not_computed"):
+            cl = None
         cl_txt = _f(cl) if cl is None or math.isfinite(cl) else f"> {_f(cs['searched_to'])} (none found)"
         sv = lim.get("servo", {})
         bw = sv.get("bandwidth_rad_s") or sv.get("natural_frequency_rad_s") or {}

@@ -35,6 +35,7 @@ Modules
 * :mod:`.lower` - the power-iteration lower bound, the real polish, the singularity check;
 * :mod:`.vertex` - the vertex lower bound over a frequency grid;
 * :mod:`.rank_one` - real µ of a rank-one matrix in closed form;
+* :mod:`.check` - the bounds' order check every reported µ and margin carries;
 * :mod:`.sweep` - both bounds at one frequency, frequency responses, sweeps and peak refinement.
 
 This package only re-exports them (``from fcsitl.analysis.mu import mu_upper`` keeps working).
@@ -43,6 +44,7 @@ This package only re-exports them (``from fcsitl.analysis.mu import mu_upper`` k
 from __future__ import annotations
 
 from .blocks import RP_BLOCKS, RS_BLOCKS, Block, complexified, parse_blocks
+from .check import bounds_entry, check_bounds
 from .lower import det_check, mu_lower, power_lower_batch
 from .rank_one import all_rank_one, mu_real_rank_one, rank_one_lp
 from .sweep import FrequencyResponder, frequency_response, mu_bounds, mu_sweep, refine_peak, upper_peak
@@ -51,6 +53,8 @@ from .vertex import vertex_lower_batch
 
 __all__ = [
     "Block",
+    "bounds_entry",
+    "check_bounds",
     "RS_BLOCKS",
     "RP_BLOCKS",
     "parse_blocks",

@@ -239,3 +239,31 @@ def test_the_file_records_the_autopilot_names_and_defaults():
     sec = law_doc(ARDUPILOT, axis="roll")["law"]
     assert sec["defaults"]["ATC_RAT_RLL_FF"] == 0.15 and sec["defaults"]["ATC_RAT_RLL_ILMI"] == 0.1
     assert "AC_HELI_PID.cpp" in sec["source"]
+
+
+@pytest.mark.slow
+@pytest.mark.parametrize("kind", [PX4, ARDUPILOT])
+def test_campaign_batch_flight_of_a_law_equals_the_firmware_flight(kind, tmp_path):
+    """The campaign's batch law flies a PID pair as the firmware's own code does (fcsitl/campaign/scalar.py:
+    the plant's FlightCore and firmware_model.runtime.Firmware in one process), to 1e-9."""
+    from fcsitl.airframe import load_airframe
+    from fcsitl.campaign.flights import FlightBuilder
+    from fcsitl.campaign.params import parse_parameters
+    from fcsitl.campaign.scalar import fly_scalar
+    from fcsitl.campaign.sim import fly
+    from fcsitl.plant.core import COLUMNS
+    from fcsitl.scenario import load_scenario
+
+    af = load_airframe()
+    gains = {PX4: {"K": 4.0}, ARDUPILOT: {"FF": 1.0, "P": 1.5, "I": 1.0, "D": 0.15}}[kind]
+    files = {a: schema.dump(law_doc(kind, gains, axis=a), tmp_path / f"{a}.json") for a in ("pitch", "roll")}
+    params = parse_parameters({"delta": {"scale": 1.3}, "gyro_noise_rad_s": [0.0, 0.004]}, af)
+    scn = load_scenario("default")
+    fb = FlightBuilder(af, scn, params, RATE)
+    V = np.array([[p.value(x) for p, x in zip(params, row, strict=True)] for row in [[0.3] * len(params)]])
+    res = fly({a: schema.load(f) for a, f in files.items()}, fb.batch(V, [4]), RATE, record=[0])
+    v = fb.values(V[0])
+    ref = fly_scalar(files, fb.airframe(v), fb.scenario(v), RATE, 4)
+    cols = [COLUMNS.index(c) for c in COLUMNS if c not in ("answered", "armed")]
+    np.testing.assert_allclose(res.records[0][:, cols], ref[:, cols], rtol=0, atol=1e-9)
+    assert np.max(np.abs(ref[:, COLUMNS.index("u_pitch")])) > 0.01

@@ -242,6 +242,37 @@ def fly_each(ctx: Context, reqs, Vs: list, seeds: list, windows) -> list[tuple[d
     return out
 
 
+def _search_flier(camp, ex, ctx: Context, seeds: list[int], lo, hi, whole):
+    """The searches' batch flight: ``fly(searches, pops)`` flies every population of this batch (unit
+    points; each search with its own start flight's noise draw) through the executor, in chunks,
+    each distinct point once, and returns each population's per-flight columns."""
+    params = camp.params
+    chunk = camp.spec.chunk
+
+    def fly(searches: list[int], pops: list[np.ndarray]) -> list[dict]:
+        U = np.concatenate(pops)
+        # each search flies its own start flight's noise draw (searches: those of this batch)
+        sd = np.concatenate([np.full(p.shape[0], seeds[i]) for i, p in zip(searches, pops, strict=True)])
+        key = np.concatenate([U, sd[:, None]], axis=1)
+        uniq, inv = np.unique(key, axis=0, return_inverse=True)  # the first generations overlap
+        V = values_of(lo, hi, whole, uniq[:, :-1]) if params else uniq[:, :-1]
+        ids = np.arange(uniq.shape[0])
+        parts = [
+            (ids[a : a + chunk], V[a : a + chunk], uniq[a : a + chunk, -1].astype(np.int64))
+            for a in range(0, uniq.shape[0], chunk)
+        ]
+        cols = ex.map(ctx, parts)
+        allc = {k: np.concatenate([c[k] for c in cols]) for k in cols[0]}
+        out, a = [], 0
+        for p in pops:
+            sel = inv.reshape(-1)[a : a + p.shape[0]]
+            out.append({k: v[sel] for k, v in allc.items()})
+            a += p.shape[0]
+        return out
+
+    return fly
+
+
 def search_pair(camp, ex, ctx: Context, stats: dict) -> dict:
     """Differential evolution for the worst value of every requirement of one pair, all searches
     flown in shared batches (cached in search/<pair>/<requirement>.json).
@@ -268,28 +299,7 @@ def search_pair(camp, ex, ctx: Context, stats: dict) -> dict:
     if not todo:
         return found
     seeds = [int(stats[r.name]["worst_sampled"]["seed"]) for r in todo]
-    chunk = camp.spec.chunk
-
-    def fly(searches: list[int], pops: list[np.ndarray]) -> list[dict]:
-        U = np.concatenate(pops)
-        # each search flies its own start flight's noise draw (searches: those of this batch)
-        sd = np.concatenate([np.full(p.shape[0], seeds[i]) for i, p in zip(searches, pops, strict=True)])
-        key = np.concatenate([U, sd[:, None]], axis=1)
-        uniq, inv = np.unique(key, axis=0, return_inverse=True)  # the first generations overlap
-        V = values_of(lo, hi, whole, uniq[:, :-1]) if params else uniq[:, :-1]
-        ids = np.arange(uniq.shape[0])
-        parts = [
-            (ids[a : a + chunk], V[a : a + chunk], uniq[a : a + chunk, -1].astype(np.int64))
-            for a in range(0, uniq.shape[0], chunk)
-        ]
-        cols = ex.map(ctx, parts)
-        allc = {k: np.concatenate([c[k] for c in cols]) for k in cols[0]}
-        out, a = [], 0
-        for p in pops:
-            sel = inv.reshape(-1)[a : a + p.shape[0]]
-            out.append({k: v[sel] for k, v in allc.items()})
-            a += p.shape[0]
-        return out
+    fly = _search_flier(camp, ex, ctx, seeds, lo, hi, whole)
 
     def objective(req):
         return lambda c: _relative(req, c[f"req.{req.name}.value"], c[f"req.{req.name}.axis"])

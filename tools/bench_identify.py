@@ -26,13 +26,17 @@ import numpy as np
 sys.path.insert(0, str(Path(__file__).resolve().parent))
 
 
-def best(fn, repeat: int) -> float:
-    t = math.inf
+def best(fn, repeat: int) -> tuple[float, float]:
+    """(best wall time, its process CPU time) of ``repeat`` calls [s]: on a shared machine the
+    wall time includes waiting for a core, the CPU time does not."""
+    t, c = math.inf, math.inf
     for _ in range(repeat):
-        t0 = time.perf_counter()
+        t0, c0 = time.perf_counter(), time.process_time()
         fn()
-        t = min(t, time.perf_counter() - t0)
-    return t
+        dt, dc = time.perf_counter() - t0, time.process_time() - c0
+        if dt < t:
+            t, c = dt, dc
+    return t, c
 
 
 def sweep_segment():
@@ -180,21 +184,25 @@ def main(argv=None) -> int:
         write_ulg(ul, seg)
         servo = Servo("first_order", bandwidth_rad_s=60.0)
         segs = readers.read(tl)
-        out["identify_s"] = best(lambda: identify_segment(segs[0], servo), args.repeat)
+        out["identify_s"], out["identify_cpu_s"] = best(lambda: identify_segment(segs[0], servo), args.repeat)
         for name, path, ours, base in (
             ("tlog", tl, lambda p=tl: readers.read(p), lambda p=tl: baseline_tlog(p)),
             ("dataflash", bn, lambda p=bn: readers.read(p), lambda p=bn: baseline_dataflash(p)),
             ("ulog", ul, lambda p=ul: readers.read(p), lambda p=ul: baseline_ulog(p)),
         ):
             mb = path.stat().st_size / 1e6
-            t_ours = best(ours, args.repeat)
-            t_base = best(base, 1 if name != "ulog" else args.repeat)
+            t_ours, c_ours = best(ours, args.repeat)
+            t_base, c_base = best(base, 1 if name != "ulog" else args.repeat)
             out[name] = {
                 "mb": mb,
                 "ours_s": t_ours,
+                "ours_cpu_s": c_ours,
                 "baseline_s": t_base,
+                "baseline_cpu_s": c_base,
                 "ours_mb_s": mb / t_ours,
+                "ours_mb_cpu_s": mb / c_ours,
                 "ratio": t_ours / t_base,
+                "cpu_ratio": c_ours / c_base,
             }
         res = identify_segment(readers.read(tl)[0], servo)
         out["fit"] = {n: res.fit.value(n) for n in res.fit.names}
@@ -202,12 +210,18 @@ def main(argv=None) -> int:
         print(json.dumps(out, indent=1))
         return 0
     print(f"sweep: {out['sweep_s']:.1f} s at {out['rate_hz']:.0f} Hz (flown in the batch simulator in {fly_s:.1f} s)")
-    print(f"identify one axis (frequency response + fit): {out['identify_s']:.2f} s (target <= 5 s)")
-    print(f"{'read':10s}{'MB':>7s}{'ours s':>9s}{'MB/s':>8s}{'baseline s':>12s}{'ours/base':>11s}")
+    print(
+        f"identify one axis (frequency response + fit): {out['identify_s']:.2f} s wall, "
+        f"{out['identify_cpu_s']:.2f} s CPU (target <= 5 s)"
+    )
+    print(
+        f"{'read':10s}{'MB':>7s}{'ours s':>9s}{'MB/s':>8s}{'CPU MB/s':>10s}{'baseline s':>12s}{'ours/base':>11s}{'CPU ratio':>11s}"
+    )
     for name in ("tlog", "dataflash", "ulog"):
         r = out[name]
         print(
-            f"{name:10s}{r['mb']:7.2f}{r['ours_s']:9.3f}{r['ours_mb_s']:8.1f}{r['baseline_s']:12.3f}{r['ratio']:11.3f}"
+            f"{name:10s}{r['mb']:7.2f}{r['ours_s']:9.3f}{r['ours_mb_s']:8.1f}{r['ours_mb_cpu_s']:10.1f}"
+            f"{r['baseline_s']:12.3f}{r['ratio']:11.3f}{r['cpu_ratio']:11.3f}"
         )
     return 0
 

@@ -22,7 +22,7 @@ from ..sysid_sweep import KIND_INDEX, entry_cycle, injection_table
 from .readers import Segment
 
 
-def fly_sweeps(af: Airframe, scn: Scenario, controllers: dict, seeds, *, chunk: int = 25) -> list[Segment]:
+def fly_sweeps(af: Airframe, scn: Scenario, controllers: dict, seeds, *, chunk: int = 50) -> list[Segment]:
     """One segment per seed: the scenario's (single) sweep flown with ``controllers`` on ``af``
     (``chunk`` flights at a time: every flight is recorded in full)."""
     seeds = np.asarray(seeds, dtype=np.int64)

@@ -295,12 +295,29 @@ def _gather(df, name: str, fields: tuple[str, ...]) -> dict[str, Array] | None:
     return out
 
 
-def read_dataflash(path: Path) -> list[Segment]:
-    """Sweeps of an ArduPilot DataFlash log: SIDS, its SIDD run, RATE's outputs."""
+def _df_index(path: Path):
+    """pymavlink's ``DFReader_binary`` with its offsets index only: its ``init_clock`` decodes
+    every message of the log to pick a clock (~90 % of its start-up: 9 s of a 9 s read of an
+    8.8 MB log, profiled); we take ``TimeUS`` from the records and never use its clock."""
     from pymavlink import DFReader
 
+    class IndexOnly(DFReader.DFReader_binary):
+        def init_clock(self) -> None:
+            pass
+
+        def _rewind(self, keep_messages: bool = False) -> None:
+            self.offset = 0
+            self.remaining = self.data_len
+            self.type_nums = None
+            self.timestamp = 0
+
+    return IndexOnly(str(path))
+
+
+def read_dataflash(path: Path) -> list[Segment]:
+    """Sweeps of an ArduPilot DataFlash log: SIDS, its SIDD run, RATE's outputs."""
     try:
-        df = DFReader.DFReader_binary(str(path))
+        df = _df_index(path)
     except Exception as e:  # DFReader raises anything on a damaged file
         raise IdentifyError(f"{path}: truncated or corrupt DataFlash log ({type(e).__name__}: {e})") from None
     try:
@@ -346,15 +363,87 @@ def read_dataflash(path: Path) -> list[Segment]:
 _ULOG_TOPICS = ("vehicle_rates_setpoint", "vehicle_angular_velocity", "vehicle_torque_setpoint", "actuator_controls_0")
 
 
-def read_ulog(path: Path) -> list[Segment]:
-    """Sweeps of a PX4 ULog: rate setpoint, torque setpoint and angular velocity, per axis."""
+_ULOG_NP = {
+    "int8_t": "i1",
+    "uint8_t": "u1",
+    "bool": "u1",
+    "char": "S1",
+    "int16_t": "<i2",
+    "uint16_t": "<u2",
+    "int32_t": "<i4",
+    "uint32_t": "<u4",
+    "int64_t": "<i8",
+    "uint64_t": "<u8",
+    "float": "<f4",
+    "double": "<f8",
+}
+
+
+def _ulog_topics(path: Path, names: tuple[str, ...]) -> dict[str, dict[str, Array]]:
+    """The topics ``names`` (first instance) of a ULog: pyulog reads the definitions (the
+    formats), then the data messages of those topics are located in one pass over the message
+    headers and decoded with numpy from their offsets. (pyulog's own data pass decodes every
+    message in Python: 2.6 MB/s on a 4 MB sweep log, profiled; this pass reads only headers.)"""
     from pyulog import ULog
 
+    formats = ULog(str(path), parse_header_only=True).message_formats
+    data = path.read_bytes()
+    n = len(data)
+    subs: dict[int, str] = {}
+    offs: dict[int, list[int]] = {}
+    head = struct.Struct("<HBH").unpack_from  # size, type, and a D message's msg_id
+    get = offs.get
+    i = 16  # the file header; definitions and data messages follow, each (uint16 size, uint8 type)
+    while i + 5 <= n:
+        sz, t, mid = head(data, i)
+        if i + 3 + sz > n:
+            break  # the last message is cut off: keep what came before (a log stops anywhere)
+        if t == 0x44:  # 'D': uint16 msg_id, payload
+            lst = get(mid)
+            if lst is not None:
+                lst.append(i + 5)
+        elif t == 0x41 and data[i + 3] == 0:  # 'A': uint8 multi_id, uint16 msg_id, name
+            name = data[i + 6 : i + 3 + sz].decode("ascii", "replace")
+            if name in names:
+                mid = data[i + 4] | data[i + 5] << 8
+                subs[mid] = name
+                offs[mid] = []
+        i += 3 + sz
+    buf = np.frombuffer(data, dtype=np.uint8)
+    out: dict[str, dict[str, Array]] = {}
+    for mid, name in subs.items():
+        fmt = formats.get(name)
+        if fmt is None or not offs[mid]:
+            continue
+        fields = []
+        for ftype, count, fname in fmt.fields:
+            if ftype not in _ULOG_NP:
+                raise ValueError(f"topic {name}: nested field type {ftype} (not read)")
+            fields.append((fname, _ULOG_NP[ftype], (count,)) if count else (fname, _ULOG_NP[ftype]))
+        dt = np.dtype(fields)
+        o = np.asarray(offs[mid], dtype=np.int64)
+        o = o[o + dt.itemsize <= n]
+        rec = buf[o[:, None] + np.arange(dt.itemsize)[None, :]].copy().view(dt).reshape(-1)
+        cols: dict[str, Array] = {}
+        for ftype, count, fname in fmt.fields:
+            if fname.startswith("_padding") or ftype == "char":
+                continue
+            v = rec[fname].astype(float)
+            if count:
+                for k in range(count):
+                    cols[f"{fname}[{k}]"] = v[:, k]
+            else:
+                cols[fname] = v
+        out[name] = cols
+    return out
+
+
+def read_ulog(path: Path) -> list[Segment]:
+    """Sweeps of a PX4 ULog: rate setpoint, torque setpoint and angular velocity, per axis."""
     try:
-        ulog = ULog(str(path), list(_ULOG_TOPICS))
+        topics = _ulog_topics(path, _ULOG_TOPICS)
     except Exception as e:  # pyulog raises anything on a damaged file
         raise IdentifyError(f"{path}: truncated or corrupt ULog ({type(e).__name__}: {e})") from None
-    topics = {d.name: d.data for d in ulog.data_list}
     for need in ("vehicle_rates_setpoint", "vehicle_angular_velocity"):
         if need not in topics:
             raise IdentifyError(f"{path}: no {need} topic in this log")

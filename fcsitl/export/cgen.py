@@ -134,7 +134,7 @@ def _array(ctype: str, name: str, size: str, values, precision: str, comment: st
     )
 
 
-def _c_string(s: str) -> str:
+def c_string(s: str) -> str:
     """A C string literal (ASCII, escaped)."""
     out = []
     for ch in str(s):
@@ -147,7 +147,7 @@ def _c_string(s: str) -> str:
     return '"' + "".join(out) + '"'
 
 
-def _comment_safe(s: str) -> str:
+def comment_safe(s: str) -> str:
     """Text safe inside a C block comment (no comment terminator, ASCII)."""
     s = str(s).replace("*/", "* /")
     return "".join(ch if 32 <= ord(ch) < 127 else "?" for ch in s)
@@ -188,22 +188,22 @@ def render_header(u: CUnit) -> str:
     in_list = ", ".join(f"in[{i}] = {nm} [{unit}]" for i, (nm, unit) in enumerate(u.inputs))
     lines = [
         "/*",
-        f" * {N}.h -- {_comment_safe(u.method)} {_comment_safe(u.axis)}-rate controller for "
-        f"{_comment_safe(u.airframe)}, exported by fcsitl {_comment_safe(u.fcsitl_version)}.",
+        f" * {N}.h -- {comment_safe(u.method)} {comment_safe(u.axis)}-rate controller for "
+        f"{comment_safe(u.airframe)}, exported by fcsitl {comment_safe(u.fcsitl_version)}.",
         " * Generated file: do not edit; export again from the coefficient file instead.",
         " *",
-        f" * Source:       {_comment_safe(u.source)}",
+        f" * Source:       {comment_safe(u.source)}",
         f" *               sha256 {u.sha256}",
         f" * Precision:    {p} ({t}); sample rate {u.sample_rate_hz:g} Hz: call {N}_step exactly at that rate.",
-        f" * Inputs:       {_comment_safe(in_list)}",
-        f" * Output:       {_comment_safe(u.output[0])} [{_comment_safe(u.output[1])}], saturated to "
+        f" * Inputs:       {comment_safe(in_list)}",
+        f" * Output:       {comment_safe(u.output[0])} [{comment_safe(u.output[1])}], saturated to "
         f"[{M}_U_MIN, {M}_U_MAX]",
         " *",
     ]
     if u.sos is None:
         s = u.ss
         lines += [
-            f" * Realization:  state space, {_comment_safe(s.note)}.",
+            f" * Realization:  state space, {comment_safe(s.note)}.",
             " *   The state is z with x_file = T z; A = T^-1 A_file T, B = T^-1 B_file, C = C_file T,",
             " *   L = T^-1 L_file (the same similarity), so the law below, anti-windup included, is the",
             " *   coefficient file's law exactly, up to rounding of the coefficients.",
@@ -226,7 +226,7 @@ def render_header(u: CUnit) -> str:
     else:
         sos = u.sos
         lines += [
-            f" * Realization:  second-order sections, {_comment_safe(sos.note)}.",
+            f" * Realization:  second-order sections, {comment_safe(sos.note)}.",
             f" *   {N}_sos_cmsis is in CMSIS-DSP arm_biquad_cascade_df2T_f32 layout, {{b0, b1, b2, a1, a2}}",
             " *   per stage with the feedback ADDED (y = b0 x + d1; d1 = b1 x + a1 y + d2; d2 = b2 x + a2 y),",
             " *   i.e. scipy's a1, a2 negated. It can be handed to CMSIS-DSP unchanged:",
@@ -264,12 +264,12 @@ def render_header(u: CUnit) -> str:
     out = "\n".join(lines)
     out += f"#ifndef {guard}\n#define {guard}\n\n"
     out += f"#define {M}_SCHEMA_VERSION {int(u.schema_version)}\n"
-    out += f"#define {M}_FCSITL_VERSION {_c_string(u.fcsitl_version)}\n"
-    out += f"#define {M}_SOURCE_SHA256 {_c_string(u.sha256)}\n"
-    out += f"#define {M}_METHOD {_c_string(u.method)}\n"
-    out += f"#define {M}_AXIS {_c_string(u.axis)}\n"
-    out += f"#define {M}_REALIZATION {_c_string(realization_tag(u))}\n"
-    out += f"#define {M}_PRECISION {_c_string(p)}\n"
+    out += f"#define {M}_FCSITL_VERSION {c_string(u.fcsitl_version)}\n"
+    out += f"#define {M}_SOURCE_SHA256 {c_string(u.sha256)}\n"
+    out += f"#define {M}_METHOD {c_string(u.method)}\n"
+    out += f"#define {M}_AXIS {c_string(u.axis)}\n"
+    out += f"#define {M}_REALIZATION {c_string(realization_tag(u))}\n"
+    out += f"#define {M}_PRECISION {c_string(p)}\n"
     out += f"#define {M}_SAMPLE_RATE_HZ {neg(u.sample_rate_hz)}\n"
     out += f"#define {M}_DT_S {neg(u.dt)}\n"
     out += f"#define {M}_U_MIN {neg(u.u_min)}\n"
@@ -365,7 +365,7 @@ def render_source(u: CUnit) -> str:
     zero = "0.0f" if u.precision == "float32" else "0.0"
     head = (
         f"/* {N}.c -- reference implementation of {N}.h, exported by fcsitl "
-        f"{_comment_safe(u.fcsitl_version)}. Generated file: do not edit. */\n"
+        f"{comment_safe(u.fcsitl_version)}. Generated file: do not edit. */\n"
         f'#include "{N}.h"\n\n'
         f"void {N}_reset({N}_state_t *s)\n{{\n    int i;\n"
         f"    for (i = 0; i < {M}_N_STATES; ++i) {{\n        s->{'d' if u.sos is not None else 'x'}[i] = {zero};\n    }}\n}}\n\n"
@@ -441,10 +441,10 @@ def render_selftest(u: CUnit) -> str:
     m = seq.inputs.shape[1]
     tol = u.accuracy.tol_u
     return (
-        f"/* {N}_selftest.c -- self-test of {N}.c, exported by fcsitl {_comment_safe(u.fcsitl_version)}.\n"
+        f"/* {N}_selftest.c -- self-test of {N}.c, exported by fcsitl {comment_safe(u.fcsitl_version)}.\n"
         f" * Feeds the stored input sequence and compares every output with the float64 Python runtime\n"
-        f" * ({_comment_safe(u.runtime)} on {_comment_safe(u.source)}).\n"
-        f" * Sequence: {_comment_safe(seq.description)}.\n"
+        f" * ({comment_safe(u.runtime)} on {comment_safe(u.source)}).\n"
+        f" * Sequence: {comment_safe(seq.description)}.\n"
         f" * Prints the max error; exits 1 if it exceeds {N.upper()}_SELFTEST_TOL, if an output is not\n"
         f" * finite, or if {N}_reset does not restore the initial behaviour bit for bit.\n"
         f" * Build: cc -std=c99 -Wall -Wextra -Werror -pedantic -O2 {N}.c {N}_selftest.c -o {N}_selftest\n"

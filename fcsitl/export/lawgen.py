@@ -21,7 +21,7 @@ from firmware_model.lawspec import (
     LawSpec,
 )
 
-from .cgen import CUnit, _c_string, _comment_safe, c_literal
+from .cgen import CUnit, c_literal, c_string, comment_safe
 from .check import DTYPES, SEQUENCE_SECONDS, Accuracy, TestSequence
 from .options import TOL_U
 from .realize import freq_grid, rel_freq_error, ss_freq
@@ -215,16 +215,16 @@ def render_law_header(u: CUnit, c) -> str:
     params = ", ".join(f"{names[k]} {v:g}" for k, v in law.gains.items())
     lines = [
         "/*",
-        f" * {N}.h -- {law.type} {_comment_safe(u.axis)}-rate law for {_comment_safe(u.airframe)}, exported by fcsitl "
-        f"{_comment_safe(u.fcsitl_version)}.",
+        f" * {N}.h -- {law.type} {comment_safe(u.axis)}-rate law for {comment_safe(u.airframe)}, exported by fcsitl "
+        f"{comment_safe(u.fcsitl_version)}.",
         " * Generated file: do not edit; export again from the coefficient file instead.",
         " *",
-        f" * Source:       {_comment_safe(u.source)}",
+        f" * Source:       {comment_safe(u.source)}",
         f" *               sha256 {u.sha256}",
         f" * Precision:    {p} ({t}); sample rate {u.sample_rate_hz:g} Hz: call {N}_step exactly at that rate.",
         " * Inputs:       in[0] = rate_cmd [rad/s], in[1] = rate [rad/s] (the measured body rate)",
-        f" * Output:       {_comment_safe(u.output[0])} [normalized], saturated to [{M}_U_MIN, {M}_U_MAX]",
-        f" * Parameters:   {_comment_safe(params)}",
+        f" * Output:       {comment_safe(u.output[0])} [normalized], saturated to [{M}_U_MIN, {M}_U_MAX]",
+        f" * Parameters:   {comment_safe(params)}",
         " *",
         " * The law of firmware_model/control/pid.py (docs/design.md, 'PID baselines', cites the autopilot",
         " * source by file and line), operation for operation:",
@@ -264,13 +264,13 @@ def render_law_header(u: CUnit, c) -> str:
 
     for key, val in (
         ("SCHEMA_VERSION", str(int(u.schema_version))),
-        ("FCSITL_VERSION", _c_string(u.fcsitl_version)),
-        ("SOURCE_SHA256", _c_string(u.sha256)),
-        ("METHOD", _c_string(u.method)),
-        ("AXIS", _c_string(u.axis)),
-        ("LAW", _c_string(law.type)),
-        ("REALIZATION", _c_string(f"law-{law.type}")),
-        ("PRECISION", _c_string(p)),
+        ("FCSITL_VERSION", c_string(u.fcsitl_version)),
+        ("SOURCE_SHA256", c_string(u.sha256)),
+        ("METHOD", c_string(u.method)),
+        ("AXIS", c_string(u.axis)),
+        ("LAW", c_string(law.type)),
+        ("REALIZATION", c_string(f"law-{law.type}")),
+        ("PRECISION", c_string(p)),
         ("SAMPLE_RATE_HZ", lit(u.sample_rate_hz)),
         ("DT_S", lit(u.dt)),
         ("U_MIN", lit(u.u_min)),
@@ -311,7 +311,7 @@ def render_law_source(u: CUnit, c) -> str:
     z = "0.0f" if u.precision == "float32" else "0.0"
     one = "1.0f" if u.precision == "float32" else "1.0"
     head = (
-        f"/* {N}.c -- {c.law.type} law of {N}.h, exported by fcsitl {_comment_safe(u.fcsitl_version)}. "
+        f"/* {N}.c -- {c.law.type} law of {N}.h, exported by fcsitl {comment_safe(u.fcsitl_version)}. "
         "Generated file: do not edit. */\n"
         f'#include "{N}.h"\n\n'
     )

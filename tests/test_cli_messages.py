@@ -91,7 +91,7 @@ def test_sitl_out_on_a_finished_run_is_refused_unless_forced(tmp_path):
 
 
 def test_campaign_out_on_a_finished_campaign_is_refused_unless_forced(tmp_path, capsys):
-    from fcsitl.cli.campaign import CAMPAIGN_ENTRIES, _clear_campaign
+    from fcsitl.cli.campaign import CAMPAIGN_ENTRIES, clear_campaign
     from fcsitl.cli.main import main
 
     out = tmp_path / "camp"
@@ -107,7 +107,7 @@ def test_campaign_out_on_a_finished_campaign_is_refused_unless_forced(tmp_path, 
         == f"fcsitl campaign: error: --out {out}: a finished campaign is there; choose another folder, or --force to replace it"
     )
     (out / "notes.txt").write_text("mine")  # --force removes the campaign's own entries, nothing else
-    _clear_campaign(out)
+    clear_campaign(out)
     assert sorted(p.name for p in out.iterdir()) == ["notes.txt"]
     assert "results" in CAMPAIGN_ENTRIES
 

@@ -131,7 +131,7 @@ CAMPAIGN_ENTRIES = (
 )
 
 
-def _clear_campaign(out: Path) -> None:
+def clear_campaign(out: Path) -> None:
     """Remove the campaign in ``out`` (its own files and folders only) for ``--force``."""
     import shutil
 
@@ -205,7 +205,7 @@ def _run(args, fail) -> int:
                     f"--out {out}: a campaign is already there; finish it with --resume {out} or choose another folder"
                 )
             if (out / "campaign.json").exists():
-                _clear_campaign(out)
+                clear_campaign(out)
         else:
             stamp = datetime.now(UTC).strftime("%Y%m%d-%H%M%S")
             out = Path("runs") / f"campaign-{stamp}-{spec.name}"

@@ -17,8 +17,9 @@ Prints, for the thesis's H∞ controller (SB10FD central controller at γ = 1) o
   generalized plant with the uncertainty channels (what D-K scales). The target is judged on
   the first, the smaller (stricter) baseline.
 
-Targets: analysis of one controller < 2 s; D-K of one axis < 60 s; issue 13: D-K + polish
-≤ 100 × one ``control.hinfsyn``.
+Targets: analysis of one controller < 2 s; D-K of one axis < 60 s; issue 23: D-K + polish
+(``fcsitl design --method mu``) ≤ 60 × one ``control.hinfsyn``, ``--thorough`` ≤ 300 ×, each with
+the same RP µ (to 1e-6) and controller order as before.
 
 usage: python tools/bench_mu.py [--axis pitch] [--n-freq 400] [--repeat 3] [--dk [--polish [--thorough]]]
 """
@@ -138,6 +139,7 @@ def main(argv=None):
         hf_w, hf_c = hf_w + w2, hf_c + c2
         bp, bpc = statistics.median(hp_w), statistics.median(hp_c)
         bf, bfc = statistics.median(hf_w), statistics.median(hf_c)
+        target = 300 if a.thorough else 60  # issue 23 (the quick profile and --thorough)
         it = info["iterations"][info["best_iteration"] - 1]
         print(
             f"  dk_iteration ({info['mode']}{', polish' if a.polish else ''}{', thorough' if a.thorough and a.polish else ''}): {tdk:7.2f} s (cpu {cdk:.2f} s), "
@@ -153,12 +155,13 @@ def main(argv=None):
         print(
             f"  ratio D-K{' + polish' if a.polish else ''} / hinfsyn (performance plant): {tdk / bp:.0f} "
             f"(cpu {cdk / bpc:.0f});  / hinfsyn (full plant): {tdk / bf:.0f} (cpu {cdk / bfc:.0f})   "
-            f"(target <= 100: {'met' if tdk / bp <= 100 else 'NOT met'})"
+            f"(target <= {target}: {'met' if tdk / bp <= target else 'NOT met'})"
         )
         if a.polish:
             r = robust_analysis(axis, Kmu, n_freq=a.n_freq)
             print(
                 f"  returned controller: order {Kmu.nstates}, RP µ {r['rp']['upper']:.5f} "
+                f"(refined mixed-µ peak of the judge {info['polish']['mixed_peak_after']!r}) "
                 f"(polish {'accepted' if info['polish'].get('accepted') else 'rejected'})"
             )
 

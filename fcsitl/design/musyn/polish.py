@@ -36,7 +36,7 @@ __all__ = [
 ]
 
 
-def rightmost_pole_gradient(matrices, x, rows=None):
+def rightmost_pole_gradient(matrices, x, rows=None, spectrum=None):
     """Gradient of ``max over samples of max Re λ(A_j(x))`` at ``x``: the first-order sensitivity
     ``Re(wᴴ (∂A_j/∂x_i) v / (wᴴ v))`` of the rightmost eigenvalue over the samples, with its right
     and left eigenvectors ``v``, ``w`` (the polish's stability constraint).
@@ -52,6 +52,9 @@ def rightmost_pole_gradient(matrices, x, rows=None):
     rows : callable, optional
         ``rows(X, j)`` → (len(X), n, n): sample ``j``'s matrix at every row of ``X`` in one call
         (the perturbed points); default: ``matrices`` once per row.
+    spectrum : callable, optional
+        ``spectrum(x)`` → ``(matrices(x, None), their eigenvalues)`` when the caller has them
+        already (the constraint's value at the same ``x``); default: computed here.
 
     Returns
     -------
@@ -60,10 +63,10 @@ def rightmost_pole_gradient(matrices, x, rows=None):
         matrix does not exist; the caller differences the constraint then.
     """
     x = np.asarray(x, float)
-    mats = matrices(x, None)
+    mats, ev = spectrum(x) if spectrum is not None else (matrices(x, None), None)
     if mats is None:
         return None
-    j = int(np.argmax(np.linalg.eigvals(mats).real.max(axis=1)))
+    j = int(np.argmax((np.linalg.eigvals(mats) if ev is None else ev).real.max(axis=1)))
     lam, W, V = scipy.linalg.eig(mats[j], left=True, right=True)
     i = int(np.argmax(lam.real))
     v, w = V[:, i], W[:, i]
@@ -84,7 +87,7 @@ def rightmost_pole_gradient(matrices, x, rows=None):
     return np.real((dA_v @ np.conj(w)) / wv) / ((x + h) - x)
 
 
-def rp_levels_and_gradient(x, s, p11, p12, p21, p22, num0, den0, inum, iden, dl):
+def rp_levels_and_gradient(x, s, p11, p12, p21, p22, num0, den0, inum, iden, dl, *, N=None, spow=None):
     """The polish's sampled performance levels and their exact gradient (one evaluation).
 
     Parameters
@@ -99,6 +102,9 @@ def rp_levels_and_gradient(x, s, p11, p12, p21, p22, num0, den0, inum, iden, dl)
         The plant's frequency response at each pair's frequency.
     dl : (m, nr) array
         Each pair's real parameter sample δ (in the box), applied as ``δ / t``.
+    N, spow : arrays, optional
+        ``p12 * p21`` and ``s ** r`` (row ``r``, up to the controller's order) when the caller
+        keeps them for a fixed set of pairs (the same numbers as computed here).
 
     Returns
     -------
@@ -117,12 +123,14 @@ def rp_levels_and_gradient(x, s, p11, p12, p21, p22, num0, den0, inum, iden, dl)
     k = kn / kd
     g = 1.0 / (1.0 - p22 * k)
     q = k * g
-    N = p12 * p21
+    if N is None:
+        N = p12 * p21
     M = p11 + q[:, None, None] * N
     d = (dl / t)[:, None, :]
     M11, M12, M21, M22 = M[:, :nr, :nr], M[:, :nr, nr:], M[:, nr:, :nr], M[:, nr:, nr:]
     N11, N12, N21, N22 = N[:, :nr, :nr], N[:, :nr, nr:], N[:, nr:, :nr], N[:, nr:, nr:]
-    A = np.eye(nr) - M11 * d  # I - M11 Δ
+    M11D = M11 * d
+    A = np.eye(nr) - M11D  # I - M11 Δ
     X = np.linalg.solve(A, M12)
     M21D = M21 * d
     F = M22 + M21D @ X
@@ -130,16 +138,20 @@ def rp_levels_and_gradient(x, s, p11, p12, p21, p22, num0, den0, inum, iden, dl)
         raise FcsitlError("the polish's gradient needs a vector performance channel")
     sig = np.sqrt(np.sum(np.abs(F) ** 2, axis=(-2, -1)))
     # dF/dq = N22 + N21 Δ X + M21 Δ A⁻¹ (N12 + N11 Δ X);  dF/dt = -(M21 Δ X + M21 Δ A⁻¹ M11 Δ X) / t
-    Y = np.linalg.solve(A, N12 + (N11 * d) @ X)
+    # Y and Z in one solve (LAPACK solves each column as it would alone: the same numbers, tested)
+    YZ = np.linalg.solve(A, np.concatenate([N12 + (N11 * d) @ X, M11D @ X], axis=-1))
+    ny = N12.shape[-1]
+    Y, Z = YZ[..., :ny], YZ[..., ny:]
     Fq = N22 + (N21 * d) @ X + M21D @ Y
-    Z = np.linalg.solve(A, (M11 * d) @ X)
     Ft = -(M21D @ X + M21D @ Z) / t
     cF = np.conj(F)
     gq = np.sum(cF * Fq, axis=(-2, -1)) / sig
     gt = np.real(np.sum(cF * Ft, axis=(-2, -1))) / sig
     # dK/dp: a numerator coefficient c s^r enters as c s^r / den, a denominator one as -K c s^r / den
-    cols = [num[i] * s ** (len(num) - 1 - i) / kd for i in inum]
-    cols += [-k * den[i] * s ** (len(den) - 1 - i) / kd for i in iden]
+    if spow is None:
+        spow = [s**r for r in range(max(len(num), len(den)))]
+    cols = [num[i] * spow[len(num) - 1 - i] / kd for i in inum]
+    cols += [-k * den[i] * spow[len(den) - 1 - i] / kd for i in iden]
     dk = np.stack(cols, axis=1) if cols else np.zeros((len(s), 0), complex)
     dsig_dp = np.real((gq * g * g)[:, None] * dk)
     return sig, np.hstack([dsig_dp, gt[:, None]])
@@ -234,11 +246,18 @@ class SampledRP:
             return np.sqrt(np.sum(np.abs(F) ** 2, axis=(-2, -1)))
         return np.linalg.norm(F, ord=2, axis=(-2, -1))
 
-    def levels_jacobian(self, x, pairs, cache):
+    def pair_constants(self, cache):
+        """What :meth:`levels_jacobian` needs of a fixed set of pairs besides ``x``: ``p12 p21``
+        and the powers of ``s`` (computed once per polish round)."""
+        ss_, _, p12, p21, _ = cache
+        return {"N": p12 * p21, "spow": [ss_**r for r in range(max(len(self.num0), len(self.den0)))]}
+
+    def levels_jacobian(self, x, pairs, cache, constants=None):
         """The derivative of :meth:`levels_at` at ``pairs`` with respect to ``x = (p, t)``."""
         ss_, p11, p12, p21, p22 = cache
         dl = self.dl[pairs[:, 0]]
-        return rp_levels_and_gradient(x, ss_, p11, p12, p21, p22, self.num0, self.den0, self.inum, self.iden, dl)[1]
+        args = (x, ss_, p11, p12, p21, p22, self.num0, self.den0, self.inum, self.iden, dl)
+        return rp_levels_and_gradient(*args, **(constants or {}))[1]
 
     def close_samples(self, loop, d, t):
         """State matrices of ``loop`` (``lft_abcd``'s, stacked or not) closed with diag(d / t)
@@ -281,10 +300,22 @@ class SampledRP:
                 continue
             mats.append(m)
             rows.append(j)
+        ev = None
         if rows:
             ev = np.linalg.eigvals(np.stack(mats))
             out[rows] = ev.real.max(axis=(1, 2))
+        if len(X) == 1:  # the constraint's value at one point: its gradient at the same point reuses it
+            self._spectrum = (np.array(X[0], copy=True), mats[0] if rows else None, None if ev is None else ev[0])
         return out
+
+    def spectrum(self, x):
+        """``(sampled_matrices(x), their eigenvalues)``, from the last single-point
+        :meth:`worst_poles` when it was at ``x`` (SLSQP asks for a constraint's value, then its
+        gradient, at one point)."""
+        last = getattr(self, "_spectrum", None)
+        if last is not None and np.array_equal(last[0], x):
+            return last[1], last[2]
+        return self.sampled_matrices(x), None
 
     def worst_pole(self, p, t):
         return float(self.worst_poles(np.r_[p, t][None, :])[0])
@@ -355,6 +386,7 @@ def polish_step(prob: SampledRP, p, t, tr):
     lv = prob.levels_at(p, t)
     pairs = np.argwhere(lv > 0.9 * lv.max())
     cache = prob.sliced(pairs[:, 1])
+    constants = prob.pair_constants(cache)
 
     def cons(x):
         return x[-1] - prob.levels_at(x[:-1], x[-1], pairs, cache).ravel()
@@ -363,14 +395,16 @@ def polish_step(prob: SampledRP, p, t, tr):
         return -stab_margin - prob.worst_pole(x[:-1], x[-1])
 
     bounds = [(pi - tr, pi + tr) for pi in p] + [(0.5 * t, 2.0 * t)]
+    unit = np.zeros(len(p) + 1)
+    unit[-1] = 1.0
 
     def cons_jac(x):
-        J = -prob.levels_jacobian(x, pairs, cache)
+        J = -prob.levels_jacobian(x, pairs, cache, constants)
         J[:, -1] += 1.0
         return J
 
     def scon_jac(x):
-        g = rightmost_pole_gradient(prob.sampled_matrices, x, prob.sample_rows)
+        g = rightmost_pole_gradient(prob.sampled_matrices, x, prob.sample_rows, prob.spectrum)
         if g is not None:
             return -g
         return slsqp_jacobian(lambda X: (-stab_margin - prob.worst_poles(X))[:, None], x, bounds)
@@ -381,6 +415,7 @@ def polish_step(prob: SampledRP, p, t, tr):
             lambda x: x[-1],
             np.r_[p, t],
             method="SLSQP",
+            jac=lambda x: unit,  # what SLSQP's differences of x[-1] give, to the bit
             constraints=[
                 # a matrix performance channel: SLSQP's own differences of the levels
                 {"type": "ineq", "fun": cons, "jac": cons_jac} if prob.vector_perf else {"type": "ineq", "fun": cons},

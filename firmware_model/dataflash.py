@@ -278,6 +278,30 @@ class DataFlashWriter:
         tid, _fmt, packer = self._fmts[name]
         self._emit(bytes((HEAD1, HEAD2, tid)) + packer.pack(*values), name)
 
+    def block_packer(self, names: Sequence[str]) -> struct.Struct:
+        """One struct for a run of records of numeric types (``names`` in order), each record's
+        header a 3-byte string field first: :meth:`write_block` packs them in one call."""
+        parts = []
+        for n in names:
+            parts.append("3s" + self._fmts[n][2].format[1:])
+        return struct.Struct("<" + "".join(parts))
+
+    def header(self, name: str) -> bytes:
+        """The 3 header bytes of a record of type ``name``."""
+        return bytes((HEAD1, HEAD2, self._fmts[name][0]))
+
+    def write_block(self, names: Sequence[str], packer: struct.Struct, values: Sequence[object]) -> None:
+        """Records ``names`` packed by :meth:`block_packer` (``values``: for each record its
+        :meth:`header`, then its fields), written at once."""
+        if self._f is None:
+            raise DataFlashError("the log is closed")
+        rec = packer.pack(*values)
+        self._f.write(rec)
+        self.bytes_written += len(rec)
+        c = self.counts
+        for n in names:
+            c[n] = c.get(n, 0) + 1
+
     def parameter(self, time_us: int, name: str, value: float, default: float) -> None:
         self.write("PARM", time_us, name, value, default)
 
@@ -313,6 +337,9 @@ class Pair(Protocol):
     def __getitem__(self, i: int, /) -> Any: ...
 
 
+CYCLE_RECORDS = ("ATT", "RATE", "PIDR", "PIDP")
+
+
 def cycle_records(
     w: DataFlashWriter,
     time_us: int,
@@ -326,37 +353,31 @@ def cycle_records(
     saturated: Pair,
 ) -> None:
     """ATT, RATE, PIDR and PIDP of one control cycle (inputs in rad, rad/s, normalized outputs;
-    axis order roll, pitch). ATT and RATE are in degrees as ArduPilot logs them; PIDR/PIDP are in
-    rad/s as AC_PID logs them. A state-space controller has no P/I/D split: its whole output is
-    logged as ``P`` (I, D, FF 0, Dmod 1), and ``Limit`` is 1 while the output is saturated."""
+    axis order roll, pitch), packed and written in one call. ATT and RATE are in degrees as
+    ArduPilot logs them; PIDR/PIDP are in rad/s as AC_PID logs them. A state-space controller has
+    no P/I/D split: its whole output is logged as ``P`` (I, D, FF 0, Dmod 1), and ``Limit`` is 1
+    while the output is saturated."""
+    cache = w.__dict__.get("_cycle_block")
+    if cache is None:
+        cache = w.__dict__["_cycle_block"] = (w.block_packer(CYCLE_RECORDS), [w.header(n) for n in CYCLE_RECORDS])
+    packer, (h_att, h_rate, h_pidr, h_pidp) = cache
     d = _RAD2DEG
     yaw_deg = (yaw * d) % 360.0
-    w.write_numbers("ATT", time_us, att_cmd[0] * d, att[0] * d, att_cmd[1] * d, att[1] * d, yaw_deg, yaw_deg, 0)
-    w.write_numbers(
-        "RATE",
-        time_us,
-        rate_cmd[0] * d,
-        rate[0] * d,
-        u[0],
-        rate_cmd[1] * d,
-        rate[1] * d,
-        u[1],
-        0.0,
-        yaw_rate * d,
-        0.0,
-        0.0,
-        0.0,
-        0.0,
-        0.0,
-    )
-    for i, name in ((0, "PIDR"), (1, "PIDP")):
-        tar, act = rate_cmd[i], rate[i]
-        w.write_numbers(name, time_us, tar, act, tar - act, u[i], 0.0, 0.0, 0.0, 1.0, 0.0, 1 if saturated[i] else 0)
+    r0, r1, q0, q1, u0, u1 = rate_cmd[0], rate_cmd[1], rate[0], rate[1], u[0], u[1]
+    # fmt: off
+    w.write_block(CYCLE_RECORDS, packer, (
+        h_att, time_us, att_cmd[0] * d, att[0] * d, att_cmd[1] * d, att[1] * d, yaw_deg, yaw_deg, 0,
+        h_rate, time_us, r0 * d, q0 * d, u0, r1 * d, q1 * d, u1, 0.0, yaw_rate * d, 0.0, 0.0, 0.0, 0.0, 0.0,
+        h_pidr, time_us, r0, q0, r0 - q0, u0, 0.0, 0.0, 0.0, 1.0, 0.0, 1 if saturated[0] else 0,
+        h_pidp, time_us, r1, q1, r1 - q1, u1, 0.0, 0.0, 0.0, 1.0, 0.0, 1 if saturated[1] else 0,
+    ))
+    # fmt: on
 
 
 __all__ = [
     "ARM",
     "ATT",
+    "CYCLE_RECORDS",
     "FMT",
     "FMTU",
     "FMT_TYPE",

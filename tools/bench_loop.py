@@ -212,7 +212,7 @@ while True:
 """
 
 
-def hot_path(n, tmp, repeat=7, signed=False):
+def hot_path(n, tmp, repeat=7, signed=False, dataflash=False):
     """Per-cycle cost of the lockstep hot path in this process vs the control chain alone [µs].
 
     ``signed``: the firmware has a MAVLink 2 signing key (``--signing-key``), so each bundle's
@@ -227,6 +227,10 @@ def hot_path(n, tmp, repeat=7, signed=False):
     fw = Firmware(Config(coeff_files=docs, mode=MODE_ATTITUDE, **extra), log=lambda line: None)
     fw.params.set("HIL_TIMEOUT_S", 10.0)
     fw._apply_all_params()
+    if dataflash:  # the per-cycle DataFlash records (--dataflash; fcsitl sitl writes flight.bin)
+        from firmware_model.flightlog import FlightLog
+
+        fw.flight_log = FlightLog(str(Path(tmp) / "hot.bin"), commander=fw.commander, state=fw.state, chain=fw.chain)
     fw.hil_sock = "no socket"  # answers go to the no-op below
     fw._sendto = lambda sock, data, addr: None
     enc = Encoder(contract.SIM_SYSID, contract.SIM_COMPID, **({"key": key} if signed else {}))
@@ -359,6 +363,7 @@ def main(argv=None):
     ap.add_argument("--hot-path-only", action="store_true", help="only the in-process lockstep hot path")
     ap.add_argument("--cycles", type=int, default=4000, help="hot-path cycles per timed repeat")
     ap.add_argument("--signed", action="store_true", help="hot path with a MAVLink 2 signing key")
+    ap.add_argument("--dataflash", action="store_true", help="hot path with the DataFlash log (--hot-path-only)")
     ap.add_argument(
         "--deadline-only",
         action="store_true",
@@ -388,7 +393,7 @@ def main(argv=None):
         return 0
     if args.hot_path_only:
         with tempfile.TemporaryDirectory() as tmp:
-            hp = hot_path(args.cycles, tmp, signed=args.signed)
+            hp = hot_path(args.cycles, tmp, signed=args.signed, dataflash=args.dataflash)
         if args.json:
             print(json.dumps({"hot_path": hp}, indent=1))
         else:

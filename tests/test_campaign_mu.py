@@ -27,6 +27,10 @@ def test_first_unstable_flight_agrees_with_the_robstab_margin(hinf):  # noqa: F8
     assert abs(r["ratio"] - 1.0) <= 0.01, r
     lo, hi = r["bracket"]
     assert hi - lo < 1e-4 * r["robstab_margin"]  # the bisection's resolution is far below the tolerance
+    # the exactly discretized loop's spectral radius crosses 1 where the flights go unstable
+    # (docs/campaign.md: 0.99266 k); the two brackets agree to 1e-3 k
+    assert r["linear_ratio"] == pytest.approx(0.99266, abs=1e-3)
+    assert abs(r["linear_boundary"] - r["campaign_boundary"]) <= 1e-3 * r["robstab_margin"]
     # the direction is the destabilizing delta of robstab, normalized to the margin
     np.testing.assert_allclose(np.array(r["direction"]) * r["robstab_margin"], r["worst_delta"], rtol=1e-12)
 

@@ -14,6 +14,8 @@ from __future__ import annotations
 
 import numpy as np
 
+from firmware_model.axes import ARRAY_ORDER
+
 from ..requirements import MetricAccumulator, scenario_windows  # noqa: F401 - the metric flown
 from ..scenario import parse_scenario
 from .flights import FlightBuilder
@@ -66,7 +68,9 @@ def mu_crosscheck(coeffs, af, *, rate_hz: float | None = None, rounds: int = 4, 
     dict
         ``axis``, ``robstab_margin``, ``direction`` (δ* / margin), ``campaign_boundary`` (the scale
         of the first unstable flight, bracket midpoint), ``bracket``, ``ratio`` (boundary / margin),
-        ``flights``.
+        ``linear_boundary``, ``linear_bracket``, ``linear_ratio`` (the same for the spectral radius of
+        the exactly discretized loop, :mod:`fcsitl.stability`: the method exact for the sampled
+        loop), ``flights``.
     """
     from .sim import fly
 
@@ -102,6 +106,15 @@ def mu_crosscheck(coeffs, af, *, rate_hz: float | None = None, rounds: int = 4, 
 
     b = stability_boundary(unstable, 0.5 * m, hi, per_round=per_round, rounds=rounds)
     s = b["scale"]
+    from ..stability import LoopSpec, axis_radii
+
+    row = ARRAY_ORDER.index(axis)
+
+    def linear_unstable(S: np.ndarray) -> np.ndarray:  # the exact sampled loop: spectral radius >= 1
+        inp = fb.batch(S[:, None] * d[None, :], np.zeros(S.size, np.int64))
+        return axis_radii(inp.plant, LoopSpec(ctrl), 1.0 / rate)[row] >= 1.0
+
+    lb = stability_boundary(linear_unstable, 0.5 * m, hi, per_round=per_round, rounds=rounds + 1)
     return {
         "axis": axis,
         "robstab_margin": m,
@@ -111,6 +124,9 @@ def mu_crosscheck(coeffs, af, *, rate_hz: float | None = None, rounds: int = 4, 
         "campaign_boundary": s,
         "bracket": b["bracket"],
         "ratio": (s / m) if s is not None else None,
+        "linear_boundary": lb["scale"],
+        "linear_bracket": lb["bracket"],
+        "linear_ratio": (lb["scale"] / m) if lb["scale"] is not None else None,
         "flights": b["flights"],
         "scenario": "rate doublet 0.02 rad/s, 20 s, ideal servo, no delay, no noise (the design model, sampled)",
         "note": b.get("note"),

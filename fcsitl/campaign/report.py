@@ -14,6 +14,7 @@ import numpy as np
 
 from firmware_model.axes import AXES
 
+from ..defaults import airframe_defaults
 from ..requirements import evaluate, scenario_windows
 from .files import json_default, write_json
 from .params import values_of
@@ -490,6 +491,7 @@ def finish(camp, ex, timing: dict) -> dict:
         "feasibility": [f.as_json() for f in getattr(camp, "floors", [])],
         "controllers": {},
         "stability_detection": growth_resolution_note(camp.scn),
+        "airframe_defaults": airframe_defaults(camp.af),
         "timing": dict(timing),
     }
     tables = {}

@@ -426,6 +426,9 @@ def run(args) -> int:
             )
             if key == "rs" and "margin" in r:
                 print(f"  RS margin      {fmt(r['margin'], '.4g')} (worst δ = {r.get('worst_delta')})")
+            note = (r.get("bounds_check") or {}).get("note")
+            if note:
+                print(f"  bounds check   {note}")
     if "bandwidth" in summary:
         b = summary["bandwidth"]
         print(

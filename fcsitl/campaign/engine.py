@@ -44,6 +44,7 @@ from ..requirements import scenario_windows
 from .files import chunk_path, read_results, write_json, write_parquet
 from .flights import FlightBuilder
 from .params import CampaignError, Param, values_of
+from .progress import Progress
 from .spec import CampaignSpec, check_vertices
 from .tasks import Context, fly_chunk, run_chunk
 
@@ -178,46 +179,6 @@ def copy_controllers(files: dict[str, dict[str, Path]], out: Path) -> dict[str, 
 
 
 # --------------------------------------------------------------------------- progress
-class Progress:
-    """One status line on stderr: flights done, flights/s, ETA."""
-
-    def __init__(self, total: int, stream=None, enabled: bool = True, label: str = "flights"):
-        self.total = total
-        self.done = 0
-        self.t0 = time.perf_counter()
-        self.stream = stream or sys.stderr
-        self.enabled = enabled
-        self.label = label
-        self._last = 0.0
-        self.tty = hasattr(self.stream, "isatty") and self.stream.isatty()
-
-    def add(self, n: int, already: bool = False) -> None:
-        self.done += n
-        if already:
-            self.t0 = time.perf_counter()
-            self._base = self.done
-        self.show()
-
-    def show(self) -> None:
-        if not self.enabled:
-            return
-        now = time.perf_counter()
-        if now - self._last < (0.5 if self.tty else 10.0) and self.done < self.total:
-            return
-        self._last = now
-        base = getattr(self, "_base", 0)
-        rate = (self.done - base) / max(now - self.t0, 1e-9)
-        left = self.total - self.done
-        eta = 0.0 if left <= 0 else left / rate if rate > 0 else float("inf")
-        eta_s = f"{eta:5.0f} s" if np.isfinite(eta) else "    ? s"
-        width = 30
-        fill = int(width * self.done / max(self.total, 1))
-        bar = "#" * fill + "." * (width - fill)
-        line = f"campaign: [{bar}] {self.done}/{self.total} {self.label}, {rate:7.1f} {self.label}/s, ETA {eta_s}"
-        end = "\r" if self.tty and self.done < self.total else "\n"
-        print(line, end=end, file=self.stream, flush=True)
-
-
 # --------------------------------------------------------------------------- executors
 class InProcess:
     """Runs chunks one after the other in this process."""
@@ -499,7 +460,7 @@ class Campaign:
                 ids = np.arange(a, b)
                 tasks.append((name, cid, ids, plan.values(a, b), plan.seeds[a:b]))
         total = plan.n * len(self.contexts)
-        pr = Progress(total, self.log, self.progress)
+        pr = Progress(total, self.log, self.progress)  # the flying phase: "flights" says it
         if done:
             self.say(f"resuming: {done} of {total} flights already done")
             pr.add(done, already=True)

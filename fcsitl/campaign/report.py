@@ -18,6 +18,7 @@ from ..defaults import airframe_defaults
 from ..requirements import evaluate, scenario_windows
 from .files import json_default, write_json
 from .params import values_of
+from .progress import Progress
 from .replay import deviation, replay
 from .tasks import Context, fly_chunk
 from .verdicts import growth_resolution_note, stability_summary
@@ -300,7 +301,17 @@ def search_pair(camp, ex, ctx: Context, stats: dict) -> dict:
     if not todo:
         return found
     seeds = [int(stats[r.name]["worst_sampled"]["seed"]) for r in todo]
-    fly = _search_flier(camp, ex, ctx, seeds, lo, hi, whole)
+    flier = _search_flier(camp, ex, ctx, seeds, lo, hi, whole)
+    # one unit per generation flown (every active search's population in one batch): at most
+    # maxiter + 1 (a search that converges stops early, so the ETA is an upper bound)
+    pr = Progress(
+        camp.spec.search["maxiter"] + 1, camp.log, camp.progress, label="generations", phase=f"search {ctx.name}"
+    )
+
+    def fly(searches: list[int], pops: list[np.ndarray]) -> list[dict]:
+        out = flier(searches, pops)
+        pr.add(1)
+        return out
 
     def objective(req):
         return lambda c: _relative(req, c[f"req.{req.name}.value"], c[f"req.{req.name}.axis"])
@@ -421,7 +432,8 @@ def replay_pair(camp, ctx: Context, stats: dict) -> None:
     campaign draws figures."""
     from concurrent.futures import ThreadPoolExecutor
 
-    chosen, distinct = {}, {}
+    chosen: dict = {}
+    distinct: dict = {}
     for rname, st in stats.items():
         worst = st["worst_sampled"]
         ws = st.get("worst_searched")
@@ -437,10 +449,14 @@ def replay_pair(camp, ctx: Context, stats: dict) -> None:
     n = len(items)
     _, rec = fly_chunk(ctx, np.arange(n), V, [w["seed"] for _r, w in items], record=list(range(n)))
 
+    pr = Progress(n, camp.log, camp.progress, label="replays", phase=f"SITL replays {ctx.name}")
+
     def one(i: int):
         rname, worst = items[i]
         camp.say(f"{ctx.name}: SITL replay of the worst {rname} flight")
-        return replay_worst(camp, ctx, rname, worst, {}, figures=figures, batch_rows=rec[i])
+        res = replay_worst(camp, ctx, rname, worst, {}, figures=figures, batch_rows=rec[i])
+        pr.add(1)
+        return res
 
     with ThreadPoolExecutor(max_workers=REPLAY_CONCURRENCY) as pool:
         results = dict(zip(distinct, pool.map(one, range(n)), strict=True))
@@ -456,12 +472,14 @@ def mu_crosscheck_pair(camp, ctx: Context) -> dict:
     if path.exists():
         return json.loads(path.read_text())
     out = {}
+    pr = Progress(len(ctx.controllers), camp.log, camp.progress, label="axes", phase=f"µ cross-check {ctx.name}")
     for a, c in ctx.controllers.items():
         camp.say(f"{ctx.name}: µ cross-check, {a}")
         try:
             out[a] = mu_crosscheck(c, camp.af, rate_hz=camp.rate)
         except Exception as e:  # noqa: BLE001 - e.g. a file without its continuous controller
             out[a] = {"error": f"{type(e).__name__}: {e}"}
+        pr.add(1)
     write_json(out, path)
     return out
 

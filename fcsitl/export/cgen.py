@@ -175,16 +175,77 @@ def _accuracy_lines(u: CUnit) -> list[str]:
     ]
 
 
-def render_header(u: CUnit) -> str:
-    """``NAME.h``: macros, coefficient arrays (static const), state type and prototypes."""
+def _neg(x, p: str) -> str:
+    """A literal safe inside any macro expansion (a negative one in parentheses)."""
+    s = c_literal(x, p)
+    return f"({s})" if s.startswith("-") else s
+
+
+def _ss_comment_lines(u: CUnit) -> list[str]:
+    """The header comment's state-space realization and control law."""
+    N, M = u.name, u.macro
+    s = u.ss
+    lines = [
+        f" * Realization:  state space, {comment_safe(s.note)}.",
+        " *   The state is z with x_file = T z; A = T^-1 A_file T, B = T^-1 B_file, C = C_file T,",
+        " *   L = T^-1 L_file (the same similarity), so the law below, anti-windup included, is the",
+        " *   coefficient file's law exactly, up to rounding of the coefficients.",
+        " *",
+        " * Control law (the firmware runtime's, firmware_model/control/statespace.py):",
+        f" *   v  = C z + D in                      {N}_output: unsaturated command",
+        f" *   u  = sat(v) to [{M}_U_MIN, {M}_U_MAX]",
+        f" *   z+ = A z + B in + L (u_applied - v)  {N}_update: observer-form anti-windup",
+        f" *   Delta form: the code stores A - I ({N}_A_minus_I) and computes",
+        " *   z+ = z + ((A - I) z + B in + L w), the same law, so that poles near z = 1 (integral",
+        " *   action: 1 - 1e-5 in the shipped H-infinity controllers) keep full relative precision.",
+        " *   For a library that wants A itself (e.g. arm_mat_vec_mult_f32), add 1 to the diagonal.",
+        f" *   {N}_step = output, saturate, update with u_applied = u; returns u.",
+    ]
+    if not u.has_aw:
+        lines.append(" *   The coefficient file has no anti-windup gain: L = 0 and u_applied is not used.")
+    lines += [
+        f" *   Arrays are row-major: {N}_A_minus_I[i * {M}_N_STATES + k], {N}_B[i * {M}_N_INPUTS + j].",
+    ]
+    return lines
+
+
+def _sos_comment_lines(u: CUnit, sos: SosRealization) -> list[str]:
+    """The header comment's second-order-section realization (``sos``: ``u.sos``), CMSIS-DSP use
+    and anti-windup."""
+    N, M = u.name, u.macro
+    p = u.precision
+    lines = [
+        f" * Realization:  second-order sections, {comment_safe(sos.note)}.",
+        f" *   {N}_sos_cmsis is in CMSIS-DSP arm_biquad_cascade_df2T_f32 layout, {{b0, b1, b2, a1, a2}}",
+        " *   per stage with the feedback ADDED (y = b0 x + d1; d1 = b1 x + a1 y + d2; d2 = b2 x + a2 y),",
+        " *   i.e. scipy's a1, a2 negated. It can be handed to CMSIS-DSP unchanged:",
+        f" *     arm_biquad_cascade_df2T_init_{'f32' if p == 'float32' else 'f64'}(&S, {M}_N_STAGES, "
+        f"{N}_sos_cmsis, state.d);",
+        f" *   (CMSIS versions whose init takes a non-const pCoeffs need a cast.) {N}_state_t.d is",
+        " *   exactly CMSIS's pState: {d1, d2} per stage.",
+        " *",
+        " *   Anti-windup: CMSIS only runs the linear filter. The runtime's observer-form anti-windup",
+        " *   x+ = A x + B e + L (u_applied - v) is kept exactly by expressing L in the cascade's own",
+        f" *   state coordinates ({N}_sos_aw_L, d = S x): after CMSIS produced v for one sample, add",
+        f" *   {N}_sos_aw_L[k] * (u_applied - v) to pState[k] for every k. {N}_update does exactly",
+        " *   this; with CMSIS you must do it yourself, or you get the plain filter (no anti-windup).",
+    ]
+    if not u.has_aw:
+        lines.append(" *   The coefficient file has no anti-windup gain: the correction is zero.")
+    lines += [
+        " *",
+        f" *   {N}_output = cascade output from the state without advancing it; {N}_update advances",
+        " *   it (the same operations, in the same order, as the generic C loop of",
+        " *   arm_biquad_cascade_df2T_f32; CMSIS's optimized variants may round differently);",
+        f" *   {N}_step = output, saturate, update with u_applied = u; returns u.",
+    ]
+    return lines
+
+
+def _header_comment(u: CUnit) -> str:
+    """``NAME.h``'s opening comment: what it is, its source, inputs, realization and accuracy."""
     N, M, t = u.name, u.macro, u.ctype
     p = u.precision
-
-    def neg(x):  # a literal safe inside any macro expansion
-        s = c_literal(x, p)
-        return f"({s})" if s.startswith("-") else s
-
-    n_in = len(u.inputs)
     in_list = ", ".join(f"in[{i}] = {nm} [{unit}]" for i, (nm, unit) in enumerate(u.inputs))
     lines = [
         "/*",
@@ -200,56 +261,7 @@ def render_header(u: CUnit) -> str:
         f"[{M}_U_MIN, {M}_U_MAX]",
         " *",
     ]
-    if u.sos is None:
-        s = u.ss
-        lines += [
-            f" * Realization:  state space, {comment_safe(s.note)}.",
-            " *   The state is z with x_file = T z; A = T^-1 A_file T, B = T^-1 B_file, C = C_file T,",
-            " *   L = T^-1 L_file (the same similarity), so the law below, anti-windup included, is the",
-            " *   coefficient file's law exactly, up to rounding of the coefficients.",
-            " *",
-            " * Control law (the firmware runtime's, firmware_model/control/statespace.py):",
-            f" *   v  = C z + D in                      {N}_output: unsaturated command",
-            f" *   u  = sat(v) to [{M}_U_MIN, {M}_U_MAX]",
-            f" *   z+ = A z + B in + L (u_applied - v)  {N}_update: observer-form anti-windup",
-            f" *   Delta form: the code stores A - I ({N}_A_minus_I) and computes",
-            " *   z+ = z + ((A - I) z + B in + L w), the same law, so that poles near z = 1 (integral",
-            " *   action: 1 - 1e-5 in the shipped H-infinity controllers) keep full relative precision.",
-            " *   For a library that wants A itself (e.g. arm_mat_vec_mult_f32), add 1 to the diagonal.",
-            f" *   {N}_step = output, saturate, update with u_applied = u; returns u.",
-        ]
-        if not u.has_aw:
-            lines.append(" *   The coefficient file has no anti-windup gain: L = 0 and u_applied is not used.")
-        lines += [
-            f" *   Arrays are row-major: {N}_A_minus_I[i * {M}_N_STATES + k], {N}_B[i * {M}_N_INPUTS + j].",
-        ]
-    else:
-        sos = u.sos
-        lines += [
-            f" * Realization:  second-order sections, {comment_safe(sos.note)}.",
-            f" *   {N}_sos_cmsis is in CMSIS-DSP arm_biquad_cascade_df2T_f32 layout, {{b0, b1, b2, a1, a2}}",
-            " *   per stage with the feedback ADDED (y = b0 x + d1; d1 = b1 x + a1 y + d2; d2 = b2 x + a2 y),",
-            " *   i.e. scipy's a1, a2 negated. It can be handed to CMSIS-DSP unchanged:",
-            f" *     arm_biquad_cascade_df2T_init_{'f32' if p == 'float32' else 'f64'}(&S, {M}_N_STAGES, "
-            f"{N}_sos_cmsis, state.d);",
-            f" *   (CMSIS versions whose init takes a non-const pCoeffs need a cast.) {N}_state_t.d is",
-            " *   exactly CMSIS's pState: {d1, d2} per stage.",
-            " *",
-            " *   Anti-windup: CMSIS only runs the linear filter. The runtime's observer-form anti-windup",
-            " *   x+ = A x + B e + L (u_applied - v) is kept exactly by expressing L in the cascade's own",
-            f" *   state coordinates ({N}_sos_aw_L, d = S x): after CMSIS produced v for one sample, add",
-            f" *   {N}_sos_aw_L[k] * (u_applied - v) to pState[k] for every k. {N}_update does exactly",
-            " *   this; with CMSIS you must do it yourself, or you get the plain filter (no anti-windup).",
-        ]
-        if not u.has_aw:
-            lines.append(" *   The coefficient file has no anti-windup gain: the correction is zero.")
-        lines += [
-            " *",
-            f" *   {N}_output = cascade output from the state without advancing it; {N}_update advances",
-            " *   it (the same operations, in the same order, as the generic C loop of",
-            " *   arm_biquad_cascade_df2T_f32; CMSIS's optimized variants may round differently);",
-            f" *   {N}_step = output, saturate, update with u_applied = u; returns u.",
-        ]
+    lines += _ss_comment_lines(u) if u.sos is None else _sos_comment_lines(u, u.sos)
     lines += (
         [" *"]
         + _accuracy_lines(u)
@@ -260,33 +272,46 @@ def render_header(u: CUnit) -> str:
             "",
         ]
     )
-    guard = f"{M}_FCSITL_H"
-    out = "\n".join(lines)
-    out += f"#ifndef {guard}\n#define {guard}\n\n"
-    out += f"#define {M}_SCHEMA_VERSION {int(u.schema_version)}\n"
+    return "\n".join(lines)
+
+
+def _header_macros(u: CUnit) -> str:
+    """``NAME.h``'s macros: provenance, rate, limits, inputs, export accuracy."""
+    N, M = u.name, u.macro
+    p = u.precision
+    out = f"#define {M}_SCHEMA_VERSION {int(u.schema_version)}\n"
     out += f"#define {M}_FCSITL_VERSION {c_string(u.fcsitl_version)}\n"
     out += f"#define {M}_SOURCE_SHA256 {c_string(u.sha256)}\n"
     out += f"#define {M}_METHOD {c_string(u.method)}\n"
     out += f"#define {M}_AXIS {c_string(u.axis)}\n"
     out += f"#define {M}_REALIZATION {c_string(realization_tag(u))}\n"
     out += f"#define {M}_PRECISION {c_string(p)}\n"
-    out += f"#define {M}_SAMPLE_RATE_HZ {neg(u.sample_rate_hz)}\n"
-    out += f"#define {M}_DT_S {neg(u.dt)}\n"
-    out += f"#define {M}_U_MIN {neg(u.u_min)}\n"
-    out += f"#define {M}_U_MAX {neg(u.u_max)}\n"
+    out += f"#define {M}_SAMPLE_RATE_HZ {_neg(u.sample_rate_hz, p)}\n"
+    out += f"#define {M}_DT_S {_neg(u.dt, p)}\n"
+    out += f"#define {M}_U_MIN {_neg(u.u_min, p)}\n"
+    out += f"#define {M}_U_MAX {_neg(u.u_max, p)}\n"
     if u.rate_limit_per_s is not None:
         out += (
             f"/* actuator rate limit from the coefficient file, per second; not applied by {N}_step:\n"
             f"   apply it yourself between {N}_output and {N}_update (u_applied). */\n"
-            f"#define {M}_U_RATE_LIMIT_PER_S {neg(u.rate_limit_per_s)}\n"
+            f"#define {M}_U_RATE_LIMIT_PER_S {_neg(u.rate_limit_per_s, p)}\n"
         )
-    out += f"#define {M}_N_INPUTS {n_in}\n"
+    out += f"#define {M}_N_INPUTS {len(u.inputs)}\n"
     for i, (nm, _unit) in enumerate(u.inputs):
         out += f"#define {M}_IN_{nm.upper()} {i}\n"
     out += f"#define {M}_HAS_ANTI_WINDUP {1 if u.has_aw else 0}\n"
     out += "/* max |u error| against the float64 runtime measured at export (emulation), and its limit */\n"
     out += f"#define {M}_EXPORT_MAX_ERR {c_literal(u.accuracy.max_err_u, 'float64')}\n"
     out += f"#define {M}_EXPORT_TOL {c_literal(u.accuracy.tol_u, 'float64')}\n\n"
+    return out
+
+
+def _header_arrays(u: CUnit) -> str:
+    """``NAME.h``'s coefficient arrays (static const) and the state type."""
+    N, M, t = u.name, u.macro, u.ctype
+    p = u.precision
+    n_in = len(u.inputs)
+    out = ""
     if u.sos is None:
         s = u.ss
         n = s.order
@@ -335,7 +360,13 @@ def render_header(u: CUnit) -> str:
             f"typedef struct {{\n    {t} d[2 * {M}_N_STAGES]; /* CMSIS pState layout: {{d1, d2}} per stage */\n"
             f"}} {N}_state_t;\n\n"
         )
-    out += (
+    return out
+
+
+def _header_prototypes(u: CUnit, guard: str) -> str:
+    """``NAME.h``'s prototypes (C linkage for C++ callers) and the end of the include guard."""
+    N, M, t = u.name, u.macro, u.ctype
+    return (
         f'#ifdef __cplusplus\nextern "C" {{ /* {N}.c is C; PX4 and ArduPilot modules are C++ */\n#endif\n\n'
         f"/* Zero the state. Call before the first step. */\n"
         f"void {N}_init({N}_state_t *s);\n"
@@ -353,6 +384,16 @@ def render_header(u: CUnit) -> str:
         "#ifdef __cplusplus\n}\n#endif\n\n"
         f"#endif /* {guard} */\n"
     )
+
+
+def render_header(u: CUnit) -> str:
+    """``NAME.h``: macros, coefficient arrays (static const), state type and prototypes."""
+    guard = f"{u.macro}_FCSITL_H"
+    out = _header_comment(u)
+    out += f"#ifndef {guard}\n#define {guard}\n\n"
+    out += _header_macros(u)
+    out += _header_arrays(u)
+    out += _header_prototypes(u, guard)
     return out
 
 

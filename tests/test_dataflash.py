@@ -172,7 +172,8 @@ def test_python_m_firmware_model_dataflash(tmp_path):
     n_params = len(default_specs(gains=_TWO, rate_limits=_TWO, n_ctrl={"pitch": 1}, mode=1))
     code, dumped, err = _mavlogdump_counts(out)
     assert code == 0, err
-    assert dumped["RATE"] == dumped["PIDP"] == cycles > 50 and dumped["PARM"] == n_params
+    assert dumped["RATE"] == dumped["PIDP"] == cycles, (dict(dumped), cycles)
+    assert cycles > 50 and dumped["PARM"] == n_params, (dict(dumped), cycles, n_params)
     bad = subprocess.run(
         [sys.executable, "-m", "firmware_model", "--coeffs", str(c), "--hil", "127.0.0.1:0", "--gcs", "127.0.0.1:0"]
         + ["--duration", "0.1", "--dataflash", str(tmp_path / "no" / "such" / "dir.bin")],

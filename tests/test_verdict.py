@@ -215,6 +215,10 @@ def test_real_time_deadline_misses_above_the_threshold_are_named():
     assert f["name"] == "deadline_misses" and f["count"] == at + 1
     assert "7 firmware overruns while armed" in f["detail"] and f"{at - 6} plant cycles" in f["detail"]
     assert verdict.interference(PLAN, dict(CLEAN_P, stepped_on=20), dict(CLEAN_F, overruns=500)) == []
+    short = dict(CLEAN_P, mode="realtime", cycles=400)  # a 1 s flight: one 50 ms stall is not judged
+    assert verdict.interference(PLAN, dict(short, stepped_on=10), dict(CLEAN_F, overruns=10)) == []
+    (f,) = verdict.interference(PLAN, dict(short, stepped_on=11), dict(CLEAN_F, overruns=10))
+    assert f["name"] == "deadline_misses" and f["count"] == verdict.DEADLINE_MISS_MIN + 1
 
 
 def test_exit_codes_are_distinct_and_ordered():

@@ -60,6 +60,9 @@ STALE_FRACTION_MAX_REALTIME = 0.5
 #: plus plant cycles stepped on without a fresh answer) before the flight no longer shows what
 #: the loops do on time; a 60 s 400 Hz flight on a 2-core machine at load 14 misses 0.1 % [-]
 DEADLINE_MISS_FRACTION_MAX = 0.01
+#: ... and at least this many cycles (a short flight is not judged on one stall of the machine:
+#: 20 cycles are 50 ms at 400 Hz; a 1 s flight would otherwise fail on 5 missed cycles) [-]
+DEADLINE_MISS_MIN = 20
 
 #: parameters that do not change the flight (GCS telemetry stream rates, set by ground stations)
 STREAM_RATE_PARAMS = frozenset(name for name, _hz in contract.STREAMS.values())
@@ -370,7 +373,7 @@ def interference(plan: RunPlan, pstats: Mapping, fstats: Mapping) -> list[dict]:
         # the firmware's overruns while armed: the flight's (its loop runs from start-up on)
         overruns = int(fstats.get("overruns_armed", fstats.get("overruns")) or 0)
         missed = overruns + int(pstats.get("stepped_on") or 0)
-        if missed / cycles > DEADLINE_MISS_FRACTION_MAX:
+        if missed / cycles > DEADLINE_MISS_FRACTION_MAX and missed > DEADLINE_MISS_MIN:
             found.append(
                 {
                     "name": "deadline_misses",
@@ -405,6 +408,7 @@ __all__ = [
     "EXIT_RUN_FAILED",
     "EXIT_USAGE",
     "DEADLINE_MISS_FRACTION_MAX",
+    "DEADLINE_MISS_MIN",
     "STALE_FRACTION_MAX",
     "STALE_FRACTION_MAX_REALTIME",
     "RequirementPlan",

@@ -317,3 +317,33 @@ def test_analyze_flown_file_side_by_side(tmp_path):
         "hinf_roll_predicted_vs_flown.png",
         "hinf_roll_as_flown.png",
     }
+
+
+def test_reference_model_rule_is_the_fastest_within_the_margins():
+    from fcsitl.design import twodof as td
+
+    COMMAND_FRACTION, SLEW_FRACTION, WR_MIN, WR_MAX = td.COMMAND_FRACTION, td.SLEW_FRACTION, td.WR_MIN, td.WR_MAX
+    choose_reference, reference_model, step_peaks, two_dof = (
+        td.choose_reference,
+        td.reference_model,
+        td.step_peaks,
+        td.two_dof,
+    )
+
+    ax = AF.axis("roll")
+    s = flown_spec(AF, "roll")
+    K = ct.ss(ct.tf([2.5, 10.0], [1.0, 0.0]))  # a lightly damped PI loop whose unit error commands 2.5: it kicks
+    ref = choose_reference(ax, s, K)
+    assert WR_MIN < ref.wr_rad_s < WR_MAX
+    ok = ref.peak_command <= COMMAND_FRACTION and ref.peak_deflection_rate_per_s <= SLEW_FRACTION * ax.u_rate_limit
+    assert ok
+    faster = step_peaks(ax, s, two_dof(K, reference_model(ref.wr_rad_s * 1.05)), 0.2)
+    assert (
+        faster["peak_command"] > COMMAND_FRACTION
+        or faster["peak_deflection_rate_per_s"] > SLEW_FRACTION * ax.u_rate_limit
+    )
+    # the two-input form is K on the error of the filtered command: [K F, -K]
+    K2 = two_dof(K, reference_model(ref.wr_rad_s))
+    w = np.logspace(-1, 2, 7)
+    F = reference_model(ref.wr_rad_s)
+    assert np.allclose(K2[0, 0](1j * w), (K * F)(1j * w)) and np.allclose(K2[0, 1](1j * w), -K(1j * w))

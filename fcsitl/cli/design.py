@@ -243,6 +243,11 @@ def run(args) -> int:
             **{k: out.figures.get(k) for k in ("gamma", "emax", "order")},
         }
     )
+    if flown_spec is not None:
+        summary["plant"] = "flown"
+        summary["flown"] = flown_spec.as_dict()
+    if "reference" in out.details:
+        summary["reference_model"] = out.details["reference"]
     if "gamma_iterations" in out.details:
         summary["gamma_iterations"] = out.details["gamma_iterations"]
     if "iterations" in out.details:

@@ -267,6 +267,135 @@ def _check_keys(tbl: dict, allowed: set, where: str) -> None:
             raise ScenarioError(f"unknown key '{where}{k}' (allowed: {', '.join(sorted(allowed))})")
 
 
+def _noise(data: dict) -> tuple[float, dict[str, float]]:
+    """``[noise]``: the gyro's noise standard deviation and its bias per axis [rad/s]."""
+    noise = _table(data, "noise")
+    _check_keys(noise, {"gyro_std_rad_s", "gyro_bias_rad_s"}, "noise.")
+    std = _num(noise, "gyro_std_rad_s", "noise.", default=0.0, nonneg=True)
+    bias_v = noise.get("gyro_bias_rad_s", 0.0)
+    if isinstance(bias_v, dict):
+        _check_keys(bias_v, set(AXES), "noise.gyro_bias_rad_s.")
+        bias = {a: _num(bias_v, a, "noise.gyro_bias_rad_s.", default=0.0) for a in AXES}
+    else:
+        b = _num(noise, "gyro_bias_rad_s", "noise.", default=0.0)
+        bias = {a: b for a in AXES}
+    return std, bias
+
+
+def _axis_perturbation(plant: dict, ax: str) -> AxisPerturbation:
+    """``[plant.<axis>]``: the axis's (δm, δc, δk) or its wn / ζ change in percent."""
+    t = _table(plant, ax, "plant.")
+    w = f"plant.{ax}."
+    _check_keys(t, {"delta", "wn_pct", "zeta_pct"}, w)
+    if "delta" in t and ("wn_pct" in t or "zeta_pct" in t):
+        raise ScenarioError(f"'{w}delta' and '{w}wn_pct'/'{w}zeta_pct' are exclusive: give one or the other")
+    delta = None
+    if "delta" in t:
+        d = t["delta"]
+        if (
+            not isinstance(d, list)
+            or len(d) != 3
+            or not all(isinstance(x, (int, float)) and not isinstance(x, bool) and math.isfinite(x) for x in d)
+        ):
+            raise ScenarioError(f"'{w}delta' must be a list of three finite numbers [dm, dc, dk]")
+        delta = (float(d[0]), float(d[1]), float(d[2]))
+        if max(map(abs, delta)) > MAX_DELTA:
+            raise ScenarioError(f"'{w}delta' {list(delta)} has an entry beyond +-{MAX_DELTA:g}")
+    wn = _num(t, "wn_pct", w, default=0.0, hi=MAX_PERTURBATION_PCT)
+    zt = _num(t, "zeta_pct", w, default=0.0, hi=MAX_PERTURBATION_PCT)
+    if wn <= -100 or zt <= -100:
+        raise ScenarioError(f"'{w}wn_pct' and '{w}zeta_pct' must be > -100")
+    return AxisPerturbation(delta, wn, zt)
+
+
+def _plant_table(data: dict) -> tuple[str, str, float, int, dict[str, AxisPerturbation]]:
+    """``[plant]``: model, servo, transport delay [s], substeps and each axis's perturbation."""
+    plant = _table(data, "plant")
+    _check_keys(plant, {"model", "servo", "delay_s", "substeps", *AXES}, "plant.")
+    model = inputs.choice(plant, "model", "plant.model", PLANT_MODELS, error=ScenarioError, default="design")
+    servo = inputs.choice(plant, "servo", "plant.servo", SERVO_MODELS, error=ScenarioError, default="first_order")
+    delay = _num(plant, "delay_s", "plant.", default=0.0, nonneg=True)
+    if delay > 1.0:
+        raise ScenarioError(f"'plant.delay_s' = {delay} s is implausibly long (max 1 s)")
+    sub = plant.get("substeps", 8)
+    if isinstance(sub, bool) or not isinstance(sub, int) or not 1 <= sub <= 1000:
+        raise ScenarioError(f"'plant.substeps' must be an integer 1..1000, got {sub!r}")
+    pert = {ax: _axis_perturbation(plant, ax) for ax in AXES}
+    return model, servo, delay, sub, pert
+
+
+def _event(e: dict, w: str, duration: float, mode: str) -> list[Event]:
+    """One ``[[events]]`` entry (not a sysid sweep) as its events (one per axis for ``both``)."""
+    _check_keys(e, {"time_s", "axis", "kind", "amplitude", "unit", "width_s", "duration_s", "bandwidth_rad_s"}, w)
+    kind = inputs.choice(e, "kind", f"{w}kind", (*KINDS, SYSID_KIND), error=ScenarioError)
+    t0 = _num(e, "time_s", w, nonneg=True)
+    if t0 >= duration:
+        raise ScenarioError(f"'{w}time_s' = {t0} is not before scenario.duration_s = {duration}")
+    axis = e.get("axis")
+    if axis not in (*AXES, "both"):
+        raise ScenarioError(f"'{w}axis' must be pitch, roll or both, got {axis!r}")
+    amp = _num(e, "amplitude", w)
+    unit = e.get("unit")
+    if unit is not None:
+        if not isinstance(unit, str) or unit not in _UNITS:
+            raise ScenarioError(f"'{w}unit' must be one of {', '.join(_UNITS)}, got {inputs.short(unit)}")
+        angle_unit = unit in ("rad", "deg")
+        wants_angle = kind in SETPOINT_KINDS and mode == "attitude"
+        if angle_unit != wants_angle:
+            need = "rad or deg" if wants_angle else "rad/s or deg/s"
+            raise ScenarioError(f"'{w}unit' {unit!r} does not fit a {kind} in {mode} mode (use {need})")
+        amp *= _UNITS[unit]
+    angle = kind in SETPOINT_KINDS and mode == "attitude"
+    cap = MAX_ANGLE_AMPLITUDE_RAD if angle else MAX_RATE_AMPLITUDE_RAD_S
+    if abs(amp) > cap:
+        raise ScenarioError(
+            f"'{w}amplitude' = {amp:g} {'rad' if angle else 'rad/s'} is beyond the largest "
+            f"{'attitude' if angle else 'rate or disturbance'} amplitude {cap:g} {'rad' if angle else 'rad/s'}"
+        )
+    width = dur = bw = 0.0
+    if kind == "doublet":
+        width = _num(e, "width_s", w, positive=True)
+    if kind in ("gust", "turbulence"):
+        dur = _num(e, "duration_s", w, positive=True)
+    if kind == "turbulence":
+        bw = _num(e, "bandwidth_rad_s", w, positive=True)
+        if amp < 0:
+            raise ScenarioError(f"'{w}amplitude' of a turbulence is a standard deviation and must be >= 0")
+    return [Event(t0, ax, kind, amp, width, dur, bw) for ax in (AXES if axis == "both" else (axis,))]
+
+
+def _events(data: dict, duration: float, mode: str) -> tuple[list[Event], list[Sweep]]:
+    """``[[events]]``: the setpoint and disturbance events in time order, and the sysid sweeps."""
+    evs_raw = data.get("events", [])
+    if not isinstance(evs_raw, list):
+        raise ScenarioError("'events' must be an array of tables ([[events]])")
+    events: list[Event] = []
+    sweeps: list[Sweep] = []
+    for i, e in enumerate(evs_raw):
+        w = f"events[{i}]."
+        if not isinstance(e, dict):
+            raise ScenarioError(f"'events[{i}]' must be a table")
+        if e.get("kind") == SYSID_KIND:
+            sweeps.append(_sweep(e, w, duration))
+            continue
+        events += _event(e, w, duration, mode)
+    events.sort(key=lambda ev: (ev.time_s, AXES.index(ev.axis)))
+    return events, sweeps
+
+
+def _requirements_table(data: dict) -> dict | None:
+    """``[requirements]``, checked (:func:`fcsitl.requirements.parse_requirements`), as given."""
+    req_tbl = data.get("requirements")
+    if req_tbl is not None:
+        if not isinstance(req_tbl, dict):
+            raise ScenarioError("'requirements' must be a table ([requirements])")
+        try:
+            parse_requirements(req_tbl)
+        except RequirementError as e:
+            raise ScenarioError(str(e)) from None
+    return req_tbl
+
+
 def parse_scenario(data: dict, source: str = "<dict>") -> Scenario:
     """Validate a parsed scenario table.
 
@@ -290,110 +419,10 @@ def parse_scenario(data: dict, source: str = "<dict>") -> Scenario:
         raise ScenarioError(f"'scenario.duration_s' = {duration} is longer than one hour")
     mode = inputs.choice(sc, "mode", "scenario.mode", MODES, error=ScenarioError, default="rate")
 
-    noise = _table(data, "noise")
-    _check_keys(noise, {"gyro_std_rad_s", "gyro_bias_rad_s"}, "noise.")
-    std = _num(noise, "gyro_std_rad_s", "noise.", default=0.0, nonneg=True)
-    bias_v = noise.get("gyro_bias_rad_s", 0.0)
-    if isinstance(bias_v, dict):
-        _check_keys(bias_v, set(AXES), "noise.gyro_bias_rad_s.")
-        bias = {a: _num(bias_v, a, "noise.gyro_bias_rad_s.", default=0.0) for a in AXES}
-    else:
-        b = _num(noise, "gyro_bias_rad_s", "noise.", default=0.0)
-        bias = {a: b for a in AXES}
-
-    plant = _table(data, "plant")
-    _check_keys(plant, {"model", "servo", "delay_s", "substeps", *AXES}, "plant.")
-    model = inputs.choice(plant, "model", "plant.model", PLANT_MODELS, error=ScenarioError, default="design")
-    servo = inputs.choice(plant, "servo", "plant.servo", SERVO_MODELS, error=ScenarioError, default="first_order")
-    delay = _num(plant, "delay_s", "plant.", default=0.0, nonneg=True)
-    if delay > 1.0:
-        raise ScenarioError(f"'plant.delay_s' = {delay} s is implausibly long (max 1 s)")
-    sub = plant.get("substeps", 8)
-    if isinstance(sub, bool) or not isinstance(sub, int) or not 1 <= sub <= 1000:
-        raise ScenarioError(f"'plant.substeps' must be an integer 1..1000, got {sub!r}")
-    pert = {}
-    for ax in AXES:
-        t = _table(plant, ax, "plant.")
-        w = f"plant.{ax}."
-        _check_keys(t, {"delta", "wn_pct", "zeta_pct"}, w)
-        if "delta" in t and ("wn_pct" in t or "zeta_pct" in t):
-            raise ScenarioError(f"'{w}delta' and '{w}wn_pct'/'{w}zeta_pct' are exclusive: give one or the other")
-        delta = None
-        if "delta" in t:
-            d = t["delta"]
-            if (
-                not isinstance(d, list)
-                or len(d) != 3
-                or not all(isinstance(x, (int, float)) and not isinstance(x, bool) and math.isfinite(x) for x in d)
-            ):
-                raise ScenarioError(f"'{w}delta' must be a list of three finite numbers [dm, dc, dk]")
-            delta = (float(d[0]), float(d[1]), float(d[2]))
-            if max(map(abs, delta)) > MAX_DELTA:
-                raise ScenarioError(f"'{w}delta' {list(delta)} has an entry beyond +-{MAX_DELTA:g}")
-        wn = _num(t, "wn_pct", w, default=0.0, hi=MAX_PERTURBATION_PCT)
-        zt = _num(t, "zeta_pct", w, default=0.0, hi=MAX_PERTURBATION_PCT)
-        if wn <= -100 or zt <= -100:
-            raise ScenarioError(f"'{w}wn_pct' and '{w}zeta_pct' must be > -100")
-        pert[ax] = AxisPerturbation(delta, wn, zt)
-
-    evs_raw = data.get("events", [])
-    if not isinstance(evs_raw, list):
-        raise ScenarioError("'events' must be an array of tables ([[events]])")
-    events: list[Event] = []
-    sweeps: list[Sweep] = []
-    for i, e in enumerate(evs_raw):
-        w = f"events[{i}]."
-        if not isinstance(e, dict):
-            raise ScenarioError(f"'events[{i}]' must be a table")
-        if e.get("kind") == SYSID_KIND:
-            sweeps.append(_sweep(e, w, duration))
-            continue
-        _check_keys(e, {"time_s", "axis", "kind", "amplitude", "unit", "width_s", "duration_s", "bandwidth_rad_s"}, w)
-        kind = inputs.choice(e, "kind", f"{w}kind", (*KINDS, SYSID_KIND), error=ScenarioError)
-        t0 = _num(e, "time_s", w, nonneg=True)
-        if t0 >= duration:
-            raise ScenarioError(f"'{w}time_s' = {t0} is not before scenario.duration_s = {duration}")
-        axis = e.get("axis")
-        if axis not in (*AXES, "both"):
-            raise ScenarioError(f"'{w}axis' must be pitch, roll or both, got {axis!r}")
-        amp = _num(e, "amplitude", w)
-        unit = e.get("unit")
-        if unit is not None:
-            if not isinstance(unit, str) or unit not in _UNITS:
-                raise ScenarioError(f"'{w}unit' must be one of {', '.join(_UNITS)}, got {inputs.short(unit)}")
-            angle_unit = unit in ("rad", "deg")
-            wants_angle = kind in SETPOINT_KINDS and mode == "attitude"
-            if angle_unit != wants_angle:
-                need = "rad or deg" if wants_angle else "rad/s or deg/s"
-                raise ScenarioError(f"'{w}unit' {unit!r} does not fit a {kind} in {mode} mode (use {need})")
-            amp *= _UNITS[unit]
-        angle = kind in SETPOINT_KINDS and mode == "attitude"
-        cap = MAX_ANGLE_AMPLITUDE_RAD if angle else MAX_RATE_AMPLITUDE_RAD_S
-        if abs(amp) > cap:
-            raise ScenarioError(
-                f"'{w}amplitude' = {amp:g} {'rad' if angle else 'rad/s'} is beyond the largest "
-                f"{'attitude' if angle else 'rate or disturbance'} amplitude {cap:g} {'rad' if angle else 'rad/s'}"
-            )
-        width = dur = bw = 0.0
-        if kind == "doublet":
-            width = _num(e, "width_s", w, positive=True)
-        if kind in ("gust", "turbulence"):
-            dur = _num(e, "duration_s", w, positive=True)
-        if kind == "turbulence":
-            bw = _num(e, "bandwidth_rad_s", w, positive=True)
-            if amp < 0:
-                raise ScenarioError(f"'{w}amplitude' of a turbulence is a standard deviation and must be >= 0")
-        for ax in AXES if axis == "both" else (axis,):
-            events.append(Event(t0, ax, kind, amp, width, dur, bw))
-    events.sort(key=lambda ev: (ev.time_s, AXES.index(ev.axis)))
-    req_tbl = data.get("requirements")
-    if req_tbl is not None:
-        if not isinstance(req_tbl, dict):
-            raise ScenarioError("'requirements' must be a table ([requirements])")
-        try:
-            parse_requirements(req_tbl)
-        except RequirementError as e:
-            raise ScenarioError(str(e)) from None
+    std, bias = _noise(data)
+    model, servo, delay, sub, pert = _plant_table(data)
+    events, sweeps = _events(data, duration, mode)
+    req_tbl = _requirements_table(data)
     return Scenario(
         name=name,
         description=inputs.string(sc, "description", "scenario.description", error=ScenarioError, default=""),

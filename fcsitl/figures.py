@@ -3,7 +3,8 @@ limit are drawn, legends, notes on empty panels, and saving (functions on matplo
 this module computes nothing and writes only where it is told).
 
 Every figure module (:mod:`fcsitl.sitl.plots`, :mod:`fcsitl.campaign.figures`,
-:mod:`fcsitl.analysis.plots`, the µ and coupled-loop figures) draws inside :func:`style` and
+:mod:`fcsitl.analysis.plots`, :mod:`fcsitl.analysis.flown_plots`, the µ and coupled-loop figures)
+draws inside :func:`style` and
 through these helpers, so the same thing looks the same everywhere:
 
 * an **enforced bound** (a requirement the verdict checks): red, dashed;

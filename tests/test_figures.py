@@ -350,3 +350,18 @@ def test_coupled_pair_figures_keep_every_disk_margin_curve_visible(drawn, tmp_pa
     # the pitch curve equals "both" here: drawn on top of it, thinner, in another colour
     assert pitch.get_zorder() > both.get_zorder() and pitch.get_linewidth() < both.get_linewidth()
     assert pitch.get_color() != both.get_color()
+
+
+@pytest.mark.slow
+def test_flown_plant_figures_in_the_style(drawn, tmp_path):
+    from fcsitl.analysis import flown_plots
+
+    w = np.logspace(-1, 3, 30)
+    loop = {"mag": 10 / w, "phase_deg": -90 - 0 * w, "crossover_rad_s": 10.0, "phase_margin_deg": 90.0}
+    flown_plots.plot_loop_design_vs_flown({"omega": w, "design": loop, "flown": loop}, "hinf pitch", tmp_path / "l.png")
+    t = np.linspace(0, 2, 40)
+    curves = {"t": t, "setpoint": 0.2 + 0 * t, "y": 0.2 * (1 - np.exp(-t)), "deflection": np.exp(-t)}
+    af = {"curves": curves, "predicted": {"curves": curves}, "plant": {"deflection_limits": [-1.0, 1.0]}}
+    flown_plots.plot_predicted_vs_flown(af, "hinf pitch: predicted vs flown", tmp_path / "p.png")
+    _assert_clean(drawn)
+    assert "deflection limits [-1, 1]" in drawn[1]["legend"]

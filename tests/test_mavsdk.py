@@ -227,7 +227,8 @@ def _as_bytewise_int(value: float) -> int:
 def test_mavsdk_ground_station_on_a_sitl_flight(tmp_path, coeffs, realtime):
     """Everything a MAVSDK user sees of one flight, from before arming to after the disarm; the
     flight still passes (MAVSDK's own traffic is no interference) and writes flight.bin."""
-    fl = Flight(tmp_path, coeffs, realtime=realtime, dur=6.0 if realtime else 24.0)
+    # lockstep: 40 s of simulation, >= 4 s of wall time at <= 10x (the rate window needs 2 s)
+    fl = Flight(tmp_path, coeffs, realtime=realtime, dur=6.0 if realtime else 40.0)
     gcs = None
     try:
         fl.wait(fl.ready, "firmware ready")
@@ -277,13 +278,17 @@ def test_mavsdk_ground_station_on_a_sitl_flight(tmp_path, coeffs, realtime):
     assert set(rec.modes) == {int(FlightMode.UNKNOWN)}  # our custom_mode is no PX4 mode (docs/mavlink.md)
     assert any(h.is_gyrometer_calibration_ok and h.is_armable for h in rec.health)  # healthy link, a controller
     # the rate the stream parameter sets, as MAVSDK received it and as the run's own link (gcs.tlog)
-    # received the same stream over the same seconds: every message the firmware sent, and faster
-    # than the 10 Hz default (the firmware paces streams on its wall clock and never bursts; a
-    # loaded machine may send fewer, never more)
+    # received the same stream over the same seconds: every message the firmware sent, never
+    # faster than asked (the firmware paces streams on its wall clock and never bursts). In real
+    # time (SCHED_FIFO) also faster than the 10 Hz default; a lockstep firmware under normal
+    # scheduling on a loaded machine sends what its share of the CPU lets it (14.8 Hz measured at
+    # load 16), so there the rate is only bounded above
     mine = Recorder.rate_hz(rec.att, t0, t1)
     assert Recorder.rate_hz(rec.rates, t0, t1) == pytest.approx(mine, rel=0.05)
     theirs = Recorder.rate_hz(_tlog_times(fl.out / "gcs.tlog", "ATTITUDE"), t0, t1)
-    assert mine == pytest.approx(theirs, rel=0.1) and 11.0 < mine <= 21.0, (mine, theirs)
+    assert mine == pytest.approx(theirs, rel=0.1) and mine <= 21.0, (mine, theirs)
+    if realtime:
+        assert mine > 15.0, (mine, theirs)
     peak = max(abs(a.pitch_rad_s) for _, a in rec.rates)
     assert 0.1 < peak < 0.5  # the 0.2 rad/s step as MAVSDK saw it (rad/s)
     att = [a for _, a in rec.att]

@@ -227,6 +227,31 @@ def test_figures_drawn_and_audited(tmp_path, monkeypatch):
     assert sorted(p.name for p in tmp_path.iterdir()) == ["bode_pitch.png", "timecheck_pitch.png"]
 
 
+def test_second_identification_keeps_the_first_axis_record():
+    """identify roll with --airframe the file pitch's identification wrote: one [identification]
+    table, both axes' records, each axis's numbers from its own sweep."""
+    from fcsitl.airframe import airframe_text
+
+    servo = Servo("first_order", bandwidth_rad_s=SERVO_BW)
+    pitch = pipeline.identify_segment(closed_loop(), servo)
+    roll_seg = closed_loop(wn=17.0, zeta=0.45, k=0.9, seed=5)
+    roll_seg.axis = "roll"
+    roll = pipeline.identify_segment(roll_seg, servo)
+    first = airframe_out.airframe_text(airframe_text(None), "shipped:joker3", {"pitch": pitch}, forced=[])
+    second = airframe_out.airframe_text(first, "heli_id.toml", {"roll": roll}, forced=[])
+    af = airframe_out.check_airframe(second, "two.toml")
+    assert af.axis("pitch").wn == pytest.approx(pitch.fit.value("natural_frequency_rad_s"), rel=1e-5)
+    assert af.axis("roll").wn == pytest.approx(roll.fit.value("natural_frequency_rad_s"), rel=1e-5)
+    lines = second.splitlines()
+    assert lines.count("[identification]") == 1 and lines.count("[identification.pitch]") == 1
+    assert "[identification.roll]" in second
+    from fcsitl.errors import AirframeError
+    from fcsitl.inputs import parse_toml
+
+    ident = parse_toml(second, "two.toml", what="airframe", error=AirframeError)["identification"]
+    assert set(ident) >= {"pitch", "roll"} and ident["pitch"]["natural_frequency_rad_s"]["ci95"][0] > 0
+
+
 # ------------------------------------------------------------------ readers
 def test_unknown_format_and_missing_files(tmp_path):
     bad = tmp_path / "x.log"

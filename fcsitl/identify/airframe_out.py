@@ -77,9 +77,42 @@ def _toml_str(s: str) -> str:
     return '"' + s.replace("\\", "\\\\").replace('"', '\\"') + '"'
 
 
+MARK = "# [identification]: what `fcsitl identify` found, and how (docs/identify.md)."
+
+
+def _split_identification(text: str) -> tuple[str, dict[str, str]]:
+    """A base airframe written by identify: (its text without the identification part, the
+    earlier ``[identification.<axis>]`` blocks by axis), so re-identifying one axis keeps the
+    other's record."""
+    lines = text.splitlines()
+    try:
+        start = next(i for i, ln in enumerate(lines) if ln.strip() == "[identification]")
+    except StopIteration:
+        return text, {}
+    cut = start
+    while (
+        cut > 0
+        and lines[cut - 1].startswith("#")
+        and ("identification" in lines[cut - 1] or "=" * 20 in lines[cut - 1])
+    ):
+        cut -= 1
+    blocks: dict[str, str] = {}
+    cur: str | None = None
+    for ln in lines[start + 1 :]:
+        m = re.match(r"^\s*\[identification\.(\w+)\]\s*$", ln)
+        if m:
+            cur = m.group(1)
+            blocks[cur] = ln + "\n"
+        elif ln.lstrip().startswith("[") and not ln.lstrip().startswith("[identification"):
+            cur = None
+        elif cur is not None:
+            blocks[cur] += ln + "\n"
+    return "\n".join(lines[:cut]).rstrip("\n") + "\n", {k: v.rstrip("\n") for k, v in blocks.items()}
+
+
 def airframe_text(base_text: str, base_source: str, results: dict[str, AxisResult], *, forced: list[str]) -> str:
     """The airframe TOML: ``base_text`` with the identified axes (see the module docstring)."""
-    text = base_text
+    text, earlier = _split_identification(base_text)
     for axis, res in results.items():
         f = res.fit
         seg = res.segment
@@ -93,12 +126,15 @@ def airframe_text(base_text: str, base_source: str, results: dict[str, AxisResul
         if f.servo.kind == "fit":
             text = _set(text, f"{t}.actuator", "servo_bandwidth_rad_s", _fmt(f.value("servo_bandwidth_rad_s")), prov)
     parts = [text.rstrip("\n"), "", "# " + "=" * 94]
-    parts.append("# [identification]: what `fcsitl identify` found, and how (docs/identify.md).")
+    parts.append(MARK)
     parts.append("[identification]")
     parts.append(f"base_airframe = {_toml_str(base_source)}")
     parts.append('method = "composite-window frequency response G = Gry/Gru, CIFER-cost fit, Cramer-Rao bounds"')
     if forced:
         parts.append("forced = true  # written with --force although: " + "; ".join(forced).replace("\n", " "))
+    for axis, block in earlier.items():
+        if axis not in results:
+            parts += ["", block]
     for axis, res in results.items():
         f, seg = res.fit, res.segment
         parts += ["", f"[identification.{axis}]"]

@@ -46,5 +46,5 @@ def test_every_phase_has_its_own_line_unit_and_eta():
             pr.add(1)
     lines = s.getvalue().splitlines()
     assert lines[0].startswith("campaign: search hinf: [") and "1/16 generations" in lines[0]
-    assert "0.5 generations/s" in lines[0] and "ETA    30 s" in lines[0]  # 15 left at 0.5/s
+    assert "2.0 s each" in lines[0] and "ETA    30 s" in lines[0]  # 0.5 per second: 15 left
     assert any(line.startswith("campaign: SITL replays hinf: [") and "4/4 replays" in line for line in lines)

@@ -133,6 +133,7 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--label", help="the row's label in the table (default: the pair's name)")
     ap.add_argument("--replace", help="the label of the row the new one replaces (default: --label)")
     ap.add_argument("--command", help="the command that ran the campaign (with --add)")
+    ap.add_argument("--date", help="when it ran (default: the summary file's time, UTC)")
     ap.add_argument("--write-docs", action="store_true", help="render the block into docs/campaign.md")
     ap.add_argument("--check", action="store_true", help="exit 1 when docs/campaign.md's block is not current")
     a = ap.parse_args(argv)
@@ -141,7 +142,7 @@ def main(argv: list[str] | None = None) -> int:
             ap.error("--add needs --pair and --command")
         summary_path = Path(a.add)
         summary = json.loads(summary_path.read_text(encoding="utf-8"))
-        date = datetime.fromtimestamp(summary_path.stat().st_mtime, UTC).strftime("%Y-%m-%d %H:%M UTC")
+        date = a.date or datetime.fromtimestamp(summary_path.stat().st_mtime, UTC).strftime("%Y-%m-%d %H:%M UTC")
         row = row_of(summary, a.pair, a.label or a.pair, a.command, date, _machine())
         rows = _read()
         old = a.replace or row["label"]

@@ -71,7 +71,9 @@ class Progress:
         fill = int(width * self.done / max(self.total, 1))
         bar = "#" * fill + "." * (width - fill)
         head = f"campaign: {self.phase}: " if self.phase else "campaign: "
-        line = f"{head}[{bar}] {self.done}/{self.total} {self.label}, {rate:7.1f} {self.label}/s, ETA {eta_s}"
+        # a slow phase (a µ cross-check takes tens of seconds) in seconds per unit, not "0.0 axes/s"
+        speed = f"{rate:7.1f} {self.label}/s" if rate >= 0.95 or rate == 0 else f"{1.0 / rate:7.1f} s each"
+        line = f"{head}[{bar}] {self.done}/{self.total} {self.label}, {speed}, ETA {eta_s}"
         end = "\r" if self.tty and self.done < self.total else "\n"
         print(line, end=end, file=self.stream, flush=True)
 

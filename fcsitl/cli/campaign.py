@@ -235,7 +235,8 @@ def _run(args, fail) -> int:
 
 
 def _print_table(summary: dict) -> None:
-    print(f"campaign {summary['name']}: {summary['flights_per_controller']} flights per pair -> {summary['out']}")
+    who = "the campaign" if summary["name"] == "campaign" else f"campaign {summary['name']}"  # not "campaign campaign"
+    print(f"{who}: {summary['flights_per_controller']} flights per pair -> {summary['out']}")
     for name, c in summary["controllers"].items():
         lo, hi = c["pass_ci95"]
         print(f"  {name}: {c['passed']}/{c['flights']} flights pass every requirement (95 % CI {lo:.4f}-{hi:.4f})")

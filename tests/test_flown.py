@@ -347,3 +347,20 @@ def test_reference_model_rule_is_the_fastest_within_the_margins():
     w = np.logspace(-1, 2, 7)
     F = reference_model(ref.wr_rad_s)
     assert np.allclose(K2[0, 0](1j * w), (K * F)(1j * w)) and np.allclose(K2[0, 1](1j * w), -K(1j * w))
+
+
+@pytest.mark.slow
+def test_di_robust_stability_on_the_flown_plant():
+    """RS µ of the DI loop with the servo and delay blocks: the flown DI (estimator) is robustly
+    stable over them (µ < 1); the thesis's DI is not even nominally stable there (its pole at 0)."""
+    from fcsitl.analysis.flown import di_flown_robust
+    from fcsitl.design.di import di_controller
+    from fcsitl.models.flown import flown_uncertainty
+
+    ax = AF.axis("pitch")
+    s = flown_spec(AF, "pitch")
+    unc = flown_uncertainty(AF, "pitch", s)
+    r = di_flown_robust(ax, s, unc, di_controller(ax, estimator=actuator_ss(s)))
+    assert r["stable"] and 0.5 < r["rs"]["lower"] <= r["rs"]["upper"] < 1.0
+    assert r["rs"]["gap"] < 1e-6
+    assert not di_flown_robust(ax, s, unc, di_controller(ax))["stable"]

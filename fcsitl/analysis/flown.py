@@ -290,3 +290,52 @@ def loop_frequency_responses(axis, spec: FlownSpec, K, omega=None) -> dict:
             pm = float(np.degrees((phc + np.pi) % (2 * np.pi)))
         out[name] = {"mag": mag, "phase_deg": np.degrees(ph), "crossover_rad_s": wc, "phase_margin_deg": pm}
     return out
+
+
+def di_flown_robust(axis, spec: FlownSpec, unc, K, *, n_freq: int = 300, rtol: float = 1e-5) -> dict:
+    """RS µ of a DI controller's loop (inputs ``[attitude_cmd, attitude, rate]``) on the flown plant
+    with the servo-bandwidth and delay blocks beside (δm, δc, δk) (the DI loop has no performance
+    weight: robust stability only, as for the thesis's DI)."""
+    from ..models.flown import flown_uncertain_plant
+    from .loops import is_stable
+    from .mu import Block, FrequencyResponder, mu_lower, power_lower_batch, upper_peak
+
+    P = flown_uncertain_plant(axis, spec, unc)
+    n_unc = P.ninputs - 2
+    # P's y = −(x + d): the rate the DI measures is −y (d = 0); the attitude integrates it
+    Pp = ct.ss(
+        P.A,
+        P.B[:, list(range(n_unc)) + [n_unc + 1]],
+        P.C[list(range(n_unc)) + [n_unc + 2], :],
+        P.D[np.ix_(list(range(n_unc)) + [n_unc + 2], list(range(n_unc)) + [n_unc + 1])],
+    )
+    pin = [f"w{i}" for i in range(n_unc)]
+    pout = [f"z{i}" for i in range(n_unc)]
+    Pp = ct.ss(Pp.A, Pp.B, Pp.C, Pp.D, inputs=[*pin, "u"], outputs=[*pout, "ym"], name="P")
+    neg = ct.ss([], [], [], [[-1.0]], inputs=["ym"], outputs=["rate"], name="neg")
+    integ = ct.ss([[0.0]], [[1.0]], [[1.0]], [[0.0]], inputs=["rate"], outputs=["att"], name="att")
+    Kc = ct.ss(K)
+    Kn = ct.ss(Kc.A, Kc.B, Kc.C, Kc.D, inputs=["att_cmd", "att", "rate"], outputs=["u"], name="K")
+    zero = ct.ss([], [], [], [[0.0]], inputs=["none"], outputs=["att_cmd"], name="zero")
+    M = ct.interconnect([Pp, neg, integ, Kn, zero], inplist=pin, outlist=pout, check_unused=False)
+    if not is_stable(M):
+        return {"stable": False, "blocks": ["dm", "dc", "dk", *unc.names]}
+    blocks = [Block("real")] * (3 + (1 if unc.servo_p else 0)) + ([Block("complex")] if unc.delay_max_s else [])
+    omega = np.logspace(-2, 4, n_freq)
+    resp = FrequencyResponder(M)
+    up, w_up, curve = upper_peak(resp, omega, blocks, rtol=rtol)
+    lo_grid, _ = power_lower_batch(resp(omega), blocks, n_starts=1)
+    lo, _ = mu_lower(resp.at(w_up), blocks, polish=True)
+    lo = max(float(lo), float(np.max(lo_grid)))
+    return {
+        "stable": True,
+        "blocks": ["dm", "dc", "dk", *unc.names],
+        "uncertainty": unc.as_dict(),
+        "rs": {
+            "upper": float(up),
+            "lower": lo,
+            "peak_frequency_rad_s": float(w_up),
+            "gap": float((up - lo) / up) if up > 0 else 0.0,
+        },
+        "curves": {"rs": {"omega": omega, "upper": curve}},
+    }

@@ -370,6 +370,13 @@ def run(args) -> int:
         res = analyze_on_flown(c, af, spec, K, robust=not args.no_robust, say=say)
     else:
         res = analyze_controller(axis, K, c.method, robust=not args.no_robust, progress=say)
+        if spec is not None and res.get("kind") == "di" and not args.no_robust:
+            from ..analysis.flown import di_flown_robust
+            from ..models.flown import flown_uncertainty
+
+            unc = flown_uncertainty(af, c.axis, spec)
+            say(f"{c.axis}: DI robust stability on the flown plant, blocks δm, δc, δk, {', '.join(unc.names)}")
+            res["robust_flown"] = di_flown_robust(axis, spec, unc, K)
     if scn is not None:
         res["as_flown"] = as_flown_of(c, af, scn, args.seed, res, say)
         if spec is not None and "predicted" in res and "curves" in res["as_flown"]:
@@ -385,7 +392,7 @@ def run(args) -> int:
         from ..analysis.nominal import strip_curves
 
         summary["plant"] = "flown"
-        summary["flown"] = res["flown"]
+        summary["flown"] = res.get("flown") or (spec.as_dict() if spec is not None else None)
         summary["robust_flown"] = strip_curves(res["robust_flown"])
     if "bandwidth" in res:
         summary["bandwidth"] = res["bandwidth"]
@@ -437,8 +444,16 @@ def run(args) -> int:
             f"rad/s, {fmt(b['flown']['phase_margin_deg'], '.3g')}° on the flown plant"
         )
     if "robust_flown" in summary:
+        rf = summary["robust_flown"]
+        if c.method == "di":
+            rs = rf.get("rs") or {}
+            print(
+                f"  RS µ flown     upper {fmt(rs.get('upper'), '.4g')}, lower {fmt(rs.get('lower'), '.4g')} at "
+                f"{fmt(rs.get('peak_frequency_rad_s'), '.5g')} rad/s"
+                + ("" if rf.get("stable") else " (the loop is not nominally stable on the flown plant)")
+            )
         print(
-            f"  µ blocks       {', '.join(summary['robust_flown']['blocks'])} (flown plant; performance block for RP)"
+            f"  µ blocks       {', '.join(rf['blocks'])} (flown plant{'' if c.method == 'di' else '; performance block for RP'})"
         )
     if "as_flown" in summary:
         print_as_flown(summary["as_flown"])

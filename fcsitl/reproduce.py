@@ -311,8 +311,19 @@ def reproduce(
 
 
 def _rows_for(method, axis, out, res) -> list[dict]:
-    rows = []
-    f = out.figures
+    """The comparison rows of one method x axis: its design figures, its controller's coefficients
+    against the thesis's, the robust rows, then the step rows (attitude steps for DI)."""
+    rows = _design_rows(method, axis, out.figures, res)
+    if (method, axis) in CONTROLLERS:
+        rows.append(_coefficient_row(method, axis, out))
+    rows += _robust_rows(method, axis, out.figures, res)
+    rows += _di_rows(method, axis, res) if res["kind"] == "di" else _step_rows(method, axis, res)
+    return rows
+
+
+def _design_rows(method, axis, f, res) -> list[dict]:
+    """H-infinity's γ and NP peak, LSDP's emax and NP peak (``f``: the design's figures)."""
+    rows: list[dict] = []
     if method == "hinf":
         rows.append(
             comparison_row(
@@ -332,27 +343,35 @@ def _rows_for(method, axis, out, res) -> list[dict]:
             comparison_row(method, axis, "emax", f["emax"], ref_key="emax", note="w1_gain" if axis == "pitch" else None)
         )
         rows.append(comparison_row(method, axis, "NP peak (Wp, Wu)", res["np_peak"]["peak"], note="lsdp_np"))
-    if (method, axis) in CONTROLLERS:
-        num, den, src = CONTROLLERS[(method, axis)]
-        errs = coefficient_errors(out.K, num, den)
-        typo = None
-        if (method, axis) == ("hinf", "pitch"):
-            typo = "num s^2"
-        worst = max((e for e in errs if e["coef"] != typo), key=lambda e: e["rel_err"])
-        rows.append(
-            comparison_row(
-                method,
-                axis,
-                f"controller coefficients ({src}), max rel. error",
-                worst["rel_err"],
-                thesis=0.0,
-                tol=None,
-                note="kpitch_typo" if typo else ("klsdp_roll_typo" if (method, axis) == ("lsdp", "roll") else None),
-            )
-        )
-        rows[-1]["status"] = "match" if worst["rel_err"] <= 0.05 else "differs"
-        rows[-1]["tolerance"] = 0.05
-        rows[-1]["detail"] = errs
+    return rows
+
+
+def _coefficient_row(method, axis, out) -> dict:
+    """The controller's coefficients against the thesis's printed ones (largest relative error)."""
+    num, den, src = CONTROLLERS[(method, axis)]
+    errs = coefficient_errors(out.K, num, den)
+    typo = None
+    if (method, axis) == ("hinf", "pitch"):
+        typo = "num s^2"
+    worst = max((e for e in errs if e["coef"] != typo), key=lambda e: e["rel_err"])
+    row = comparison_row(
+        method,
+        axis,
+        f"controller coefficients ({src}), max rel. error",
+        worst["rel_err"],
+        thesis=0.0,
+        tol=None,
+        note="kpitch_typo" if typo else ("klsdp_roll_typo" if (method, axis) == ("lsdp", "roll") else None),
+    )
+    row["status"] = "match" if worst["rel_err"] <= 0.05 else "differs"
+    row["tolerance"] = 0.05
+    row["detail"] = errs
+    return row
+
+
+def _robust_rows(method, axis, f, res) -> list[dict]:
+    """RS µ (with its margin), RP µ, and for µ-synthesis the order and whether RP is achieved."""
+    rows: list[dict] = []
     if "rs" in res:
         rs = res["rs"]
         key = {"hinf": "grid_rs", "lsdp": "lsdp_rs", "mu": "mu_synthesis"}.get(method)
@@ -392,85 +411,93 @@ def _rows_for(method, axis, out, res) -> list[dict]:
                 )
             )
             rows[-1]["status"] = "match" if ok else "differs"
-    if res["kind"] == "di":
-        rows.append(
-            comparison_row(
-                method, axis, "attitude settling (2 %) [s]", res["step"]["settling_time_s"], ref_key="settling_time_s"
-            )
+    return rows
+
+
+def _di_rows(method, axis, res) -> list[dict]:
+    """Dynamic inversion: attitude step, the perturbed plant, the disturbance drift."""
+    rows: list[dict] = []
+    rows.append(
+        comparison_row(
+            method, axis, "attitude settling (2 %) [s]", res["step"]["settling_time_s"], ref_key="settling_time_s"
         )
-        rows.append(
-            comparison_row(
-                method, axis, "attitude overshoot [%]", res["step"]["overshoot_pct"], ref_key="overshoot_pct"
-            )
+    )
+    rows.append(
+        comparison_row(method, axis, "attitude overshoot [%]", res["step"]["overshoot_pct"], ref_key="overshoot_pct")
+    )
+    p = res["perturbed"]
+    rows.append(
+        comparison_row(
+            method,
+            axis,
+            f"overshoot with wn {p['wn_pct']:+.0f} %, ζ {p['zeta_pct']:+.0f} % [%]",
+            p["attitude"]["overshoot_pct"],
+            note="degradation (figs 8/9)",
         )
-        p = res["perturbed"]
-        rows.append(
-            comparison_row(
-                method,
-                axis,
-                f"overshoot with wn {p['wn_pct']:+.0f} %, ζ {p['zeta_pct']:+.0f} % [%]",
-                p["attitude"]["overshoot_pct"],
-                note="degradation (figs 8/9)",
-            )
+    )
+    rows.append(
+        comparison_row(
+            method,
+            axis,
+            "rate tracking error, perturbed [rad/s per rad]",
+            p["rate_tracking_error_max"],
+            note="nominal: < 1e-9",
         )
-        rows.append(
-            comparison_row(
-                method,
-                axis,
-                "rate tracking error, perturbed [rad/s per rad]",
-                p["rate_tracking_error_max"],
-                note="nominal: < 1e-9",
-            )
+    )
+    dd = res["disturbance_drift"]
+    rows.append(
+        comparison_row(
+            method,
+            axis,
+            "0.1 rate-disturbance step: attitude drift [rad/s]",
+            dd["attitude_drift_rad_s"],
+            note="di_disturbance",
         )
-        dd = res["disturbance_drift"]
-        rows.append(
-            comparison_row(
-                method,
-                axis,
-                "0.1 rate-disturbance step: attitude drift [rad/s]",
-                dd["attitude_drift_rad_s"],
-                note="di_disturbance",
-            )
+    )
+    return rows
+
+
+def _step_rows(method, axis, res) -> list[dict]:
+    """Rate steps, nominal and over the perturbed family, and the disturbance recovery."""
+    rows: list[dict] = []
+    rows.append(comparison_row(method, axis, "step overshoot, nominal [%]", res["step"]["overshoot_pct"]))
+    rows.append(comparison_row(method, axis, "step settling (2 %), nominal [s]", res["step"]["settling_time_s"]))
+    fam = res["family"]
+    rows.append(
+        comparison_row(
+            method, axis, "step overshoot, worst of family [%]", fam["worst_overshoot_pct"], ref_key="overshoot_pct"
         )
-    else:
-        rows.append(comparison_row(method, axis, "step overshoot, nominal [%]", res["step"]["overshoot_pct"]))
-        rows.append(comparison_row(method, axis, "step settling (2 %), nominal [s]", res["step"]["settling_time_s"]))
-        fam = res["family"]
-        rows.append(
-            comparison_row(
-                method, axis, "step overshoot, worst of family [%]", fam["worst_overshoot_pct"], ref_key="overshoot_pct"
-            )
+    )
+    rows.append(
+        comparison_row(
+            method,
+            axis,
+            "step settling, worst of family [s]",
+            fam["worst_settling_time_s"],
+            ref_key="settling_time_s",
         )
-        rows.append(
-            comparison_row(
-                method,
-                axis,
-                "step settling, worst of family [s]",
-                fam["worst_settling_time_s"],
-                ref_key="settling_time_s",
-            )
+    )
+    rows.append(
+        comparison_row(
+            method,
+            axis,
+            "family all stable",
+            fam["all_stable"],
+            thesis=True,
+            note="hinf_family" if (method, axis) == ("hinf", "pitch") else None,
         )
-        rows.append(
-            comparison_row(
-                method,
-                axis,
-                "family all stable",
-                fam["all_stable"],
-                thesis=True,
-                note="hinf_family" if (method, axis) == ("hinf", "pitch") else None,
-            )
+    )
+    rows[-1]["status"] = "match" if fam["all_stable"] else "differs"
+    rows.append(
+        comparison_row(
+            method,
+            axis,
+            "0.1 disturbance recovery (2 %) [s]",
+            res["disturbance"]["recovery_time_s"],
+            thesis=1.0 if method == "hinf" else None,
+            source="3.10.3 (within 1 s)" if method == "hinf" else None,
         )
-        rows[-1]["status"] = "match" if fam["all_stable"] else "differs"
-        rows.append(
-            comparison_row(
-                method,
-                axis,
-                "0.1 disturbance recovery (2 %) [s]",
-                res["disturbance"]["recovery_time_s"],
-                thesis=1.0 if method == "hinf" else None,
-                source="3.10.3 (within 1 s)" if method == "hinf" else None,
-            )
-        )
+    )
     return rows
 
 

@@ -174,7 +174,9 @@ def test_reduce_takes_the_two_dof_form(hinf, tmp_path, capsys):
     for tag, files in (("one", one), ("two", two)):
         capsys.readouterr()
         out = tmp_path / f"r_{tag}.json"
-        assert fcsitl_main(["reduce", str(files["roll"]), "--order", "3", "-o", str(out), "--json"]) == 0
+        # order 3 loses robust stability (RS µ 3.9 for either form): written anyway, to compare
+        argv = ["reduce", str(files["roll"]), "--order", "3", "-o", str(out), "--json", "--allow-unstable"]
+        assert fcsitl_main(argv) == 0
         res[tag] = json.loads(capsys.readouterr().out)
     assert res["two"]["reduced"]["rp_mu"] == pytest.approx(res["one"]["reduced"]["rp_mu"], rel=1e-6)
     assert res["two"]["reduced"]["step"]["overshoot_pct"] == pytest.approx(

@@ -24,6 +24,8 @@ from ..models.flown import FlownSpec, actuator_ss, servo_ss
 from ..models.uncertain import nominal_plant, perturbed_plant
 from .loops import feedback_part, rate_loop_abcd, two_dof_loop_abcd
 
+#: a closed-loop pole with a real part above −MARGINAL_1_S [1/s] counts as not stable (marginal)
+MARGINAL_1_S = 1e-6
 #: the controller input layouts of a rate loop
 ERROR_INPUTS = ("rate_error",)
 TWO_DOF_INPUTS = ("rate_cmd", "rate")
@@ -297,7 +299,6 @@ def di_flown_robust(axis, spec: FlownSpec, unc, K, *, n_freq: int = 300, rtol: f
     with the servo-bandwidth and delay blocks beside (δm, δc, δk) (the DI loop has no performance
     weight: robust stability only, as for the thesis's DI)."""
     from ..models.flown import flown_uncertain_plant
-    from .loops import is_stable
     from .mu import Block, FrequencyResponder, mu_lower, power_lower_batch, upper_peak
 
     P = flown_uncertain_plant(axis, spec, unc)
@@ -318,8 +319,9 @@ def di_flown_robust(axis, spec: FlownSpec, unc, K, *, n_freq: int = 300, rtol: f
     Kn = ct.ss(Kc.A, Kc.B, Kc.C, Kc.D, inputs=["att_cmd", "att", "rate"], outputs=["u"], name="K")
     zero = ct.ss([], [], [], [[0.0]], inputs=["none"], outputs=["att_cmd"], name="zero")
     M = ct.interconnect([Pp, neg, integ, Kn, zero], inplist=pin, outlist=pout, check_unused=False)
-    if not is_stable(M):
-        return {"stable": False, "blocks": ["dm", "dc", "dk", *unc.names]}
+    rightmost = float(np.max(np.linalg.eigvals(np.asarray(M.A, float)).real)) if M.nstates else -np.inf
+    if rightmost > -MARGINAL_1_S:  # the thesis's DI: its pole at s = 0, in rounding either side of 0
+        return {"stable": False, "rightmost_pole_1_s": rightmost, "blocks": ["dm", "dc", "dk", *unc.names]}
     blocks = [Block("real")] * (3 + (1 if unc.servo_p else 0)) + ([Block("complex")] if unc.delay_max_s else [])
     omega = np.logspace(-2, 4, n_freq)
     resp = FrequencyResponder(M)

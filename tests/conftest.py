@@ -191,3 +191,38 @@ def mu_pitch_doc(mu_pitch_dk, af):
 
     K, _ = mu_pitch_dk
     return to_document("mu", af.axis("pitch"), K, airframe=af, rate_hz=af.loop_rate_hz)
+
+
+# ---------------------------------------------------------------------------------------------
+# a test writes only under its temporary folder: the checkout is the same after the run (issue 26;
+# runs/ is git-ignored, so `git status` alone would not show a run folder left there)
+_CHECKOUT = Path(__file__).resolve().parent.parent
+_TOOL_DIRS = {".pytest_cache", "__pycache__", ".mypy_cache", ".ruff_cache", ".hypothesis", ".git"}
+
+
+def _checkout_entries() -> set[str]:
+    """The checkout's top-level entries and those of the folders commands write to by default."""
+    out = set()
+    for p in _CHECKOUT.iterdir():
+        if p.name in _TOOL_DIRS or p.name.endswith(".egg-info"):
+            continue
+        out.add(p.name)
+        if p.name in ("runs", "reproduce") and p.is_dir():
+            out.update(f"{p.name}/{q.name}" for q in p.iterdir())
+    return out
+
+
+def pytest_sessionstart(session):
+    session.config._fcsitl_checkout = _checkout_entries()  # noqa: SLF001 - read at the end
+
+
+def pytest_sessionfinish(session, exitstatus):
+    if hasattr(session.config, "workerinput"):  # an xdist worker: the controller checks once
+        return
+    before = getattr(session.config, "_fcsitl_checkout", None)
+    if before is None:
+        return
+    new = sorted(_checkout_entries() - before)
+    if new:
+        print(f"\nERROR: the tests left files in the checkout {_CHECKOUT}: {', '.join(new)}", file=sys.stderr)
+        session.exitstatus = 1

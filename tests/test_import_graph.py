@@ -135,3 +135,14 @@ def test_command_line_private_check_passes_on_the_project():
     )
     assert r.returncode == 0, r.stdout + r.stderr
     assert "no _private name used across modules" in r.stdout
+
+
+def test_an_import_of_a_module_that_does_not_exist_is_found(ig, tmp_path):
+    pkg = tmp_path / "pkg"
+    (pkg / "a" / "b").mkdir(parents=True)
+    for f in ("__init__.py", "a/__init__.py", "a/b/__init__.py", "m.py"):
+        (pkg / f).write_text("")
+    # one dot short after a move into a sub-package: pkg.a.m instead of pkg.m, in a lazy import
+    (pkg / "a" / "b" / "x.py").write_text("def f():\n    from ..m import g\n    from ...m import h\n    return g, h\n")
+    assert ig.unresolved_imports(tmp_path, ("pkg",)) == ["pkg/a/b/x.py:2: pkg.a.m"]
+    assert ig.unresolved_imports() == []  # the project itself

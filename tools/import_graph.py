@@ -11,6 +11,10 @@ A cycle is a strongly connected group of two or more rooms (one room importing i
 the room's own modules using each other). ``--level module`` draws and checks single modules
 instead (CI checks both levels: tests/test_import_graph.py).
 
+``--check`` also fails on an import of a project module that does not exist (``from ..models.rotor
+import f`` one dot short after a move: Python only notices when the line runs, which for a lazy
+import inside a function may be never in the tests).
+
 ``--private`` lists every ``_private`` name used across modules: ``from mod import _name`` and
 ``mod._name`` where ``mod`` is a project module bound by an import, in the packages and in
 ``tests/`` and ``tools/`` (a private *module*, such as ``fcsitl/_version.py``, is not a name;
@@ -117,6 +121,28 @@ def imported_modules(name: str, path: Path, files: Mapping[str, Path]) -> list[t
                 m = sub if sub in files else known(target)  # ``from pkg import submodule``
                 if m:
                     found.append((m, node.lineno))
+    return found
+
+
+def unresolved_imports(root: Path = ROOT, packages: Iterable[str] = PACKAGES) -> list[str]:
+    """Imports of project modules that do not exist, as ``file:line: module`` (lazy ones included)."""
+    files = module_files(root, packages)
+    tops = {p.split(".")[0] for p in packages}
+    found: list[str] = []
+    for name, path in files.items():
+        tree = ast.parse(path.read_text(encoding="utf-8"), filename=str(path))
+        pkg = name if _is_package(name, files) else name.rpartition(".")[0]
+        site = str(path.relative_to(root))
+        for node in ast.walk(tree):
+            if isinstance(node, ast.ImportFrom):
+                targets = [_import_target(node, pkg)]
+            elif isinstance(node, ast.Import):
+                targets = [a.name for a in node.names]
+            else:
+                continue
+            for t in targets:
+                if t.split(".")[0] in tops and t not in files:
+                    found.append(f"{site}:{node.lineno}: {t}")
     return found
 
 
@@ -466,11 +492,14 @@ def main(argv: list[str] | None = None) -> int:
         title = "import graph, transitive reduction" if args.reduce else "import graph"
         title += " (arrow: importer -> imported; fw = firmware_model; red: cycle)"
         draw_png(reduced(g) if args.reduce else g, Path(args.png), title)
+    missing = unresolved_imports(ROOT, pkgs) if args.check else []
+    for m in missing:
+        print(f"import_graph: no such module: {m}", file=sys.stderr)
     if args.check and cyc:
         if args.json or args.mermaid or args.png:
             print(text(g), end="", file=sys.stderr)
         return 1
-    return 0
+    return 1 if missing else 0
 
 
 if __name__ == "__main__":

@@ -1,6 +1,6 @@
 """Accuracy and honest intervals of `fcsitl identify` on airframes whose truth is known (issue 22, §3).
 
-Three airframes unlike the Joker 3 (different rate modes, a rotor model with cross coupling, a
+Four airframes unlike the Joker 3 (different rate modes, a rotor model with cross coupling, a
 second-order servo, transport delay, gyro noise and turbulence), each flown N times with its
 rate loop closed (a PI rate controller) in the batch simulator (the SITL's flight mirrored,
 :mod:`fcsitl.identify.batch`), each sweep with its own noise and turbulence seed, each
@@ -10,7 +10,7 @@ Per airframe and parameter it prints the estimate's median and worst error again
 the share of sweeps within the issue's tolerance (wn and K 3 %, zeta +-0.03, delay 2 ms) and
 the coverage: the share of sweeps whose reported 95 % interval holds the truth (target >= 90 %).
 
-    python tools/identify_accuracy.py                 # 3 airframes x 100 sweeps (~10 min on 2 cores)
+    python tools/identify_accuracy.py --record 30     # 4 airframes x 100 sweeps (~40 min of CPU)
     python tools/identify_accuracy.py --sweeps 20 --json
 """
 
@@ -48,6 +48,16 @@ CASES = {
         "servo_bw": 60.0,
         "plant": {"model": "rotor", "servo": "second_order", "delay_s": 0.004},
         "rotor": {"A_b": -0.2011, "B_a": 0.2095},  # 0.2 x the shipped typical coupling
+        "servo2": {"natural_frequency_rad_s": 38.2, "damping": 0.51},
+        "noise": 0.01,
+        "turbulence": 0.02,
+    },
+    "heli_d": {  # heli_b without the cross coupling: the rotor model's decoupled limit, same servo
+        "axis": "pitch",
+        "axes": {"natural_frequency_rad_s": 9.0, "damping": 0.25, "dc_gain": 0.8},
+        "servo_bw": 60.0,
+        "plant": {"model": "rotor", "servo": "second_order", "delay_s": 0.004},
+        "rotor": None,
         "servo2": {"natural_frequency_rad_s": 38.2, "damping": 0.51},
         "noise": 0.01,
         "turbulence": 0.02,

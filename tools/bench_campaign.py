@@ -12,7 +12,11 @@ noise and bias), 10 000 flights (the box's vertices and Sobol points).
   code (:func:`fcsitl.campaign.scalar.fly_scalar`: the SITL plant's FlightCore and the firmware's
   Firmware class in one process, no sockets; ``--scalar-flights`` of them, timed) - target >= 100x;
 * **Dask**: the flying phase with ``--workers 2`` against ``--workers 1`` - target >= 1.6x;
-* **memory**: peak RSS of the campaign process for 100 000 flights against 10 000 - target <= 1.2x.
+* **memory**: peak RSS of the campaign process for 100 000 flights against 10 000 - target <= 1.2x;
+* **phases** (issue 21 §3): one pair (H∞), 10 000 flights with the worst-case search, the SITL
+  replays and the µ cross-check on: search + replays + cross-check against the flying phase -
+  target <= 1.0x; the search's flights per second (every flight its differential evolutions
+  evaluated, over ``timing.search_s``) against the flying phase's - target >= 0.5x.
 
 Every campaign runs as a child process (``python -m fcsitl campaign``); its peak RSS comes from
 ``os.wait4``. Prints one JSON object (``--json``) or a table.
@@ -46,7 +50,7 @@ BASE_FLIGHTS = 10_000
 BIG_FLIGHTS = 100_000
 
 
-def campaign_toml(total: int, files: dict, chunk: int) -> str:
+def campaign_toml(total: int, files: dict, chunk: int, phases: bool = False) -> str:
     import tomli_w
 
     from fcsitl.airframe import load_airframe
@@ -58,17 +62,18 @@ def campaign_toml(total: int, files: dict, chunk: int) -> str:
         "campaign": {"name": "bench", "flights": total - 2**P, "chunk": chunk, "seed": 1, "scenario": "default"},
         "controllers": {"mu": [str(files["pitch"]), str(files["roll"])]},
         "parameters": DEFAULT_PARAMETERS,
-        "search": {"enabled": False},
-        "replay": {"enabled": False},
-        "crosscheck": {"enabled": False},
+        "search": {"enabled": phases},
+        "replay": {"enabled": phases},
+        "crosscheck": {"enabled": phases},
+        "figures": {"enabled": False},
     }
     return tomli_w.dumps(doc)
 
 
-def run_campaign(tmp: Path, tag: str, total: int, files: dict, chunk: int, extra=()) -> dict:
+def run_campaign(tmp: Path, tag: str, total: int, files: dict, chunk: int, extra=(), phases: bool = False) -> dict:
     """Run one campaign as a child process; its summary, wall time and peak RSS."""
     f = tmp / f"{tag}.toml"
-    f.write_text(campaign_toml(total, files, chunk))
+    f.write_text(campaign_toml(total, files, chunk, phases))
     out = tmp / tag
     env = dict(os.environ, PYTHONPATH=str(ROOT) + os.pathsep + os.environ.get("PYTHONPATH", ""))
     t0 = time.perf_counter()
@@ -95,6 +100,20 @@ def run_campaign(tmp: Path, tag: str, total: int, files: dict, chunk: int, extra
         "cpu_s": ru.ru_utime + ru.ru_stime,
         "cores_used": (ru.ru_utime + ru.ru_stime) / wall,
         "executor": s["executor"],
+        "timing": s["timing"],
+        "search_evaluations": sum(
+            int((st.get("worst_searched") or {}).get("evaluations") or 0)
+            for c in s["controllers"].values()
+            for st in c["requirements"].values()
+        ),
+        "replays": len(
+            {
+                st["replay"]["folder"]
+                for c in s["controllers"].values()
+                for st in c["requirements"].values()
+                if "replay" in st
+            }
+        ),
     }
 
 
@@ -179,7 +198,13 @@ def main() -> int:
         help="rounds of each timing, interleaved (SITL, scalar, batch; 1 worker, 2 workers); the fastest "
         "round counts (default 2)",
     )
-    ap.add_argument("--only", choices=("throughput", "dask", "memory"), action="append", help="measure only these")
+    ap.add_argument(
+        "--only", choices=("throughput", "dask", "memory", "phases"), action="append", help="measure only these"
+    )
+    ap.add_argument("--pair", default="mu", choices=("hinf", "lsdp", "mu", "di"), help="the pair flown (default mu)")
+    ap.add_argument(
+        "--phase-flights", type=int, default=BASE_FLIGHTS, help="flights of the phases campaign (default 10 000)"
+    )
     ap.add_argument("--skip-memory", action="store_true", help="skip the 100 000-flight run")
     ap.add_argument("--skip-dask", action="store_true", help="skip the Dask runs")
     ap.add_argument("--json", action="store_true")
@@ -198,7 +223,8 @@ def main() -> int:
     from firmware_model import coeffs as schema
 
     af = load_airframe()
-    files = designed_files("mu", af, lambda s: print(s, file=sys.stderr))
+    cache_off = Path(tempfile.mkdtemp(prefix="bench_campaign-designs-"))  # used only with FCSITL_CACHE_DIR=""
+    files = designed_files(a.pair, af, lambda s: print(s, file=sys.stderr), cache_off)
     orders = {ax: schema.load(f).order for ax, f in files.items()}
     res: dict = {
         "controllers": {ax: Path(f).name for ax, f in files.items()},
@@ -232,6 +258,14 @@ def main() -> int:
             print("10 000 and 100 000 flights in-process (peak RSS) ...", file=sys.stderr)
             res["small"] = _timed(run_campaign, tmp, "small", BASE_FLIGHTS, files, a.chunk)
             res["big"] = _timed(run_campaign, tmp, "big", BIG_FLIGHTS, files, a.chunk)
+        if "phases" in parts:
+            ph = []
+            for r in range(a.repeat):
+                print(
+                    f"round {r + 1}: {a.phase_flights} flights with search, replays, cross-check ...", file=sys.stderr
+                )
+                ph.append(_timed(run_campaign, tmp, f"phases{r}", a.phase_flights, files, a.chunk, (), True))
+            res["phases"] = _best(ph, "wall_s")
     ratios = {}
     if "batch" in res:
         b = res["batch"]
@@ -243,19 +277,28 @@ def main() -> int:
         ratios["dask2_vs_dask1_wall"] = res["dask1"]["wall_s"] / res["dask2"]["wall_s"]
     if "big" in res:
         ratios["rss_100k_vs_10k"] = res["big"]["peak_rss_mb"] / res["small"]["peak_rss_mb"]
+    if "phases" in res:
+        t = res["phases"]["timing"]
+        after = t["search_s"] + t["replay_s"] + t["crosscheck_s"]
+        ratios["after_flights_vs_flights"] = after / t["sampling_s"]
+        ratios["search_rate_vs_sampling_rate"] = (res["phases"]["search_evaluations"] / max(t["search_s"], 1e-9)) / (
+            res["phases"]["flights"] / t["sampling_s"]
+        )
     res["ratios"] = ratios
     res["targets"] = {
         "batch_vs_sitl": ">= 500",
         "batch_vs_scalar": ">= 100",
         "dask2_vs_dask1": ">= 1.6",
         "rss_100k_vs_10k": "<= 1.2",
+        "after_flights_vs_flights": "<= 1.0",
+        "search_rate_vs_sampling_rate": ">= 0.5",
     }
     res["load_average_end"] = os.getloadavg()
     if a.json:
         print(json.dumps(res, indent=1))
     else:
         print(
-            f"µ pair, orders {orders}; chunk {a.chunk}; {a.repeat} rounds; load average at the end {res['load_average_end']}"
+            f"{a.pair} pair, orders {orders}; chunk {a.chunk}; {a.repeat} rounds; load average at the end {res['load_average_end']}"
         )
         if "batch" in res:
             b = res["batch"]
@@ -267,6 +310,13 @@ def main() -> int:
             print(
                 f"batch, in-process: {b['flights']} flights flown in {b['sampling_s']:.1f} s ({b['flights_per_s']:.0f} "
                 f"flights/s; rounds {b['runs_sampling_s']}), command wall {b['wall_s']:.1f} s"
+            )
+        if "phases" in res:
+            t = res["phases"]["timing"]
+            print(
+                f"phases ({a.pair}, {res['phases']['flights']} flights): flying {t['sampling_s']:.1f} s, search "
+                f"{t['search_s']:.1f} s ({res['phases']['search_evaluations']} flights), {res['phases']['replays']} "
+                f"replays {t['replay_s']:.1f} s, cross-check {t['crosscheck_s']:.1f} s, wall {res['phases']['wall_s']:.1f} s"
             )
         for k in ("dask1", "dask2", "small", "big"):
             if k in res:

@@ -11,6 +11,7 @@ from __future__ import annotations
 
 import json
 import time
+from contextlib import contextmanager
 
 import pytest
 from mavsdk.plugins.mavlink_direct import MavlinkMessage
@@ -18,6 +19,7 @@ from sitl_helpers import assert_no_orphans
 from test_mavsdk import Flight, Gcs
 
 from fcsitl.sitl.exitcodes import EXIT_INTERFERENCE
+from firmware_model.rtsched import DEFAULT_PRIORITY, RealtimeScheduling
 
 pytestmark = pytest.mark.slow
 
@@ -53,21 +55,37 @@ def _setpoints(fl, gcs):
         time.sleep(0.02)
 
 
+@contextmanager
+def _on_time():
+    """This thread under SCHED_FIFO while it pauses and continues a process: its sleeps then end
+    on time on a loaded machine (under normal scheduling a 0.19 s sleep overslept past the
+    firmware's 0.5 s link time-out once, and the starved firmware also named a failsafe)."""
+    sched = RealtimeScheduling()
+    sched.enter(DEFAULT_PRIORITY + 1)
+    try:
+        yield
+    finally:
+        sched.leave()
+
+
 def _pause_plant(fl, gcs):
-    """The plant silent for 0.8 s (> HIL_TIMEOUT_S = 0.5 s): the firmware's link-loss failsafe."""
-    fl.pause("plant")
-    time.sleep(0.8)
-    fl.resume("plant")
+    """The plant silent for 0.8 s (> HIL_TIMEOUT_S = 0.5 s): the firmware's link-loss failsafe
+    (and < the real-time plant's own 1.1 s time-out, after which it would end the flight)."""
+    with _on_time():
+        fl.pause("plant")
+        time.sleep(0.8)
+        fl.resume("plant")
 
 
 def _starve_firmware(fl, gcs):
     """The firmware stopped 190 ms of every 200 ms from the start of the flight until the run
     disarms: late answers (well inside the firmware's 0.5 s and the plant's 1.1 s link time-outs)."""
-    while not fl.disarmed.is_set() and fl.p.poll() is None:
-        fl.pause("firmware")
-        time.sleep(0.19)
-        fl.resume("firmware")
-        time.sleep(0.01)
+    with _on_time():
+        while not fl.disarmed.is_set() and fl.p.poll() is None:
+            fl.pause("firmware")
+            time.sleep(0.19)
+            fl.resume("firmware")
+            time.sleep(0.01)
 
 
 # kind, clock -> (what does it, flight duration [s], extra options, the names the verdict gives)

@@ -213,6 +213,25 @@ def flown_spec_of(c: schema.Coefficients, af: Airframe, plant: str | None):
     return flown_spec(af, c.axis, servo=servo, pade_order=order, rate_hz=c.sample_rate_hz)
 
 
+def analyze_file(c: schema.Coefficients, af: Airframe, spec, K, *, robust: bool, say) -> dict:
+    """The analysis of ``c``: on the flown plant (``spec``) or the design plant; a flown DI file
+    adds its RS µ with the servo and delay blocks."""
+    from ..analysis.summary import analyze_controller
+
+    axis = af.axis(c.axis)
+    if spec is not None and c.method != "di" and c.input_names in (["rate_error"], ["rate_cmd", "rate"]):
+        return analyze_on_flown(c, af, spec, K, robust=robust, say=say)
+    res = analyze_controller(axis, K, c.method, robust=robust, progress=say)
+    if spec is not None and res.get("kind") == "di" and robust:
+        from ..analysis.flown import di_flown_robust
+        from ..models.flown import flown_uncertainty
+
+        unc = flown_uncertainty(af, c.axis, spec)
+        say(f"{c.axis}: DI robust stability on the flown plant, blocks δm, δc, δk, {', '.join(unc.names)}")
+        res["robust_flown"] = di_flown_robust(axis, spec, unc, K)
+    return res
+
+
 def analyze_on_flown(c: schema.Coefficients, af: Airframe, spec, K, *, robust: bool, say) -> dict:
     """A rate controller on the flown plant: :func:`fcsitl.analysis.flown.analyze_flown`, and RS/RP µ
     with the servo-bandwidth and delay blocks (:func:`fcsitl.analysis.flown.flown_robust`)."""
@@ -362,21 +381,11 @@ def run(args) -> int:
 
         scn = load_scenario(args.scenario)  # a bad --scenario fails before the analysis runs
         check_gyro_range(scn, MAX_RATE_RAD_S)  # noise the firmware's gyro validation would reject
-    from ..analysis.summary import analyze_controller, json_summary  # python-control: after the refusals
+    from ..analysis.summary import json_summary  # python-control: after the refusals
 
     K = controller_of(c)
     spec = flown_spec_of(c, af, args.plant)
-    if spec is not None and c.method != "di" and c.input_names in (["rate_error"], ["rate_cmd", "rate"]):
-        res = analyze_on_flown(c, af, spec, K, robust=not args.no_robust, say=say)
-    else:
-        res = analyze_controller(axis, K, c.method, robust=not args.no_robust, progress=say)
-        if spec is not None and res.get("kind") == "di" and not args.no_robust:
-            from ..analysis.flown import di_flown_robust
-            from ..models.flown import flown_uncertainty
-
-            unc = flown_uncertainty(af, c.axis, spec)
-            say(f"{c.axis}: DI robust stability on the flown plant, blocks δm, δc, δk, {', '.join(unc.names)}")
-            res["robust_flown"] = di_flown_robust(axis, spec, unc, K)
+    res = analyze_file(c, af, spec, K, robust=not args.no_robust, say=say)
     if scn is not None:
         res["as_flown"] = as_flown_of(c, af, scn, args.seed, res, say)
         if spec is not None and "predicted" in res and "curves" in res["as_flown"]:
@@ -436,6 +445,14 @@ def run(args) -> int:
             note = (r.get("bounds_check") or {}).get("note")
             if note:
                 print(f"  bounds check   {note}")
+    print_flown(summary, c.method)
+    if "as_flown" in summary:
+        print_as_flown(summary["as_flown"])
+    return 0
+
+
+def print_flown(summary: dict, method: str) -> None:
+    """The flown plant's lines of the text output: the loop on both plants, µ with the flown blocks."""
     if "bandwidth" in summary:
         b = summary["bandwidth"]
         print(
@@ -445,7 +462,7 @@ def run(args) -> int:
         )
     if "robust_flown" in summary:
         rf = summary["robust_flown"]
-        if c.method == "di":
+        if method == "di":
             rs = rf.get("rs") or {}
             print(
                 f"  RS µ flown     upper {fmt(rs.get('upper'), '.4g')}, lower {fmt(rs.get('lower'), '.4g')} at "
@@ -453,11 +470,8 @@ def run(args) -> int:
                 + ("" if rf.get("stable") else " (the loop is not nominally stable on the flown plant)")
             )
         print(
-            f"  µ blocks       {', '.join(rf['blocks'])} (flown plant{'' if c.method == 'di' else '; performance block for RP'})"
+            f"  µ blocks       {', '.join(rf['blocks'])} (flown plant{'' if method == 'di' else '; performance block for RP'})"
         )
-    if "as_flown" in summary:
-        print_as_flown(summary["as_flown"])
-    return 0
 
 
 def print_as_flown(af: dict) -> None:

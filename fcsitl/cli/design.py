@@ -171,6 +171,19 @@ def _without_gamma_steps(say):
     return filtered
 
 
+def _analysis(af, args, out, flown_spec, caught, say):
+    """The analysis of the designed loop: on the flown plant for a flown rate design."""
+    from ..analysis.summary import analyze_controller
+
+    with collect_warnings(caught):
+        if flown_spec is not None and args.method != "di":
+            from ..analysis.flown import analyze_flown
+
+            say(f"{args.axis}: nominal performance and transients on the flown plant")
+            return analyze_flown(af.axis(args.axis), flown_spec, out.K, wu=out.details.get("wu"))
+        return analyze_controller(af.axis(args.axis), out.K, args.method, robust=False, progress=say)
+
+
 def run(args) -> int:
     import firmware_model.coeffs as schema
 
@@ -190,7 +203,7 @@ def run(args) -> int:
 
     af = load_airframe(args.airframe)  # a bad --airframe is refused here too, before the heavy imports
     # python-control, slycot and the design code: after the option mistakes are refused
-    from ..analysis.summary import analyze_controller, json_summary
+    from ..analysis.summary import json_summary
     from ..design.hinf import GammaTest, format_gamma_table
     from ..design.pipeline import design
 
@@ -213,7 +226,7 @@ def run(args) -> int:
             plant=args.plant,
             servo=args.servo,
             pade_order=args.pade_order,
-            two_dof=args.two_dof if args.method != "di" else (None if args.two_dof is None else args.two_dof),
+            two_dof=args.two_dof,
             integral=args.integral,
             style=args.style,
         )
@@ -221,18 +234,8 @@ def run(args) -> int:
     path = Path(args.output or f"{tag}_{args.axis}.json")
     schema.dump(out.doc, path)
     say(f"wrote {path} (order {out.K.nstates}, {out.doc['sample_rate_hz']:g} Hz, sha256 {out.doc['sha256'][:12]})")
-    res = None
     flown_spec = out.details.get("flown_spec")
-    if not args.no_analysis:
-        with collect_warnings(caught):
-            if flown_spec is not None and args.method != "di":
-                from ..analysis.flown import analyze_flown
-
-                ax = af.axis(args.axis)
-                say(f"{args.axis}: nominal performance and transients on the flown plant")
-                res = analyze_flown(ax, flown_spec, out.K, wu=out.details.get("wu"))
-            else:
-                res = analyze_controller(af.axis(args.axis), out.K, args.method, robust=False, progress=say)
+    res = None if args.no_analysis else _analysis(af, args, out, flown_spec, caught, say)
     summary = (
         json_summary(args.method, args.axis, res, out.figures, str(path))
         if res

@@ -257,18 +257,7 @@ def _design(
         details["iterations"] = info.get("iterations", [])
         design_inputs.update(mu_options=opts)
     if flown.two_dof:
-        from .twodof import choose_reference, reference_model, two_dof
-
-        Kfb = _fast_modes_residualized(K, rate) if spec is not None else K
-        ref = choose_reference(ax, spec, Kfb)
-        say(
-            f"{axis}: two-degree-of-freedom form, reference model wr = {ref.wr_rad_s:.4g} rad/s "
-            f"(step {ref.step_rad_s:g} rad/s: command {ref.peak_command:.3g}, slew {ref.peak_deflection_rate_per_s:.3g}/s)"
-        )
-        K = two_dof(Kfb, reference_model(ref.wr_rad_s))
-        figures["reference_model_rad_s"] = ref.wr_rad_s
-        details["reference"] = ref.as_dict()
-        design_inputs["reference_model"] = {"form": "wr^2/(s+wr)^2", "wr_rad_s": ref.wr_rad_s}
+        K = _with_reference(ax, spec, K, rate, say, figures, details, design_inputs)
         inputs = _unit_inputs(TWO_DOF_INPUTS)
     if spec is not None and fast is None and method != "mu":
         fast = "residualize"  # the Padé approximant's observer copy lies beyond Nyquist
@@ -287,6 +276,23 @@ def _design(
         design_inputs=design_inputs,
         spec=spec,
     )
+
+
+def _with_reference(ax, spec, K, rate, say, figures, details, design_inputs) -> ct.StateSpace:
+    """The two-input form ``[K F, −K]`` with the reference model of :mod:`fcsitl.design.twodof`
+    (recorded in ``figures``, ``details`` and ``design_inputs``)."""
+    from .twodof import choose_reference, reference_model, two_dof
+
+    Kfb = _fast_modes_residualized(K, rate)
+    ref = choose_reference(ax, spec, Kfb)
+    say(
+        f"{ax.name}: two-degree-of-freedom form, reference model wr = {ref.wr_rad_s:.4g} rad/s "
+        f"(step {ref.step_rad_s:g} rad/s: command {ref.peak_command:.3g}, slew {ref.peak_deflection_rate_per_s:.3g}/s)"
+    )
+    figures["reference_model_rad_s"] = ref.wr_rad_s
+    details["reference"] = ref.as_dict()
+    design_inputs["reference_model"] = {"form": "wr^2/(s+wr)^2", "wr_rad_s": ref.wr_rad_s}
+    return two_dof(Kfb, reference_model(ref.wr_rad_s))
 
 
 def _fast_modes_residualized(K, rate):

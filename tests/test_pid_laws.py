@@ -267,3 +267,28 @@ def test_campaign_batch_flight_of_a_law_equals_the_firmware_flight(kind, tmp_pat
     cols = [COLUMNS.index(c) for c in COLUMNS if c not in ("answered", "armed")]
     np.testing.assert_allclose(res.records[0][:, cols], ref[:, cols], rtol=0, atol=1e-9)
     assert np.max(np.abs(ref[:, COLUMNS.index("u_pitch")])) > 0.01
+
+
+@pytest.mark.slow
+@pytest.mark.parametrize("kind", [PX4, ARDUPILOT])
+def test_batch_law_equals_a_two_process_sitl_flight(kind, tmp_path):
+    """One real ``fcsitl sitl`` flight (firmware and plant processes, MAVLink over UDP) of a PID pair
+    equals the batch flight of the same parameters and seed, to 1e-9 (issue 10's criterion)."""
+    from sitl_helpers import assert_batch_flights_equal_sitl
+
+    from fcsitl.airframe import load_airframe
+    from fcsitl.campaign.flights import FlightBuilder
+    from fcsitl.campaign.params import parse_parameters
+    from fcsitl.campaign.sim import fly
+    from fcsitl.scenario import load_scenario
+
+    af = load_airframe()
+    gains = {PX4: {"K": 4.0}, ARDUPILOT: {"FF": 1.0, "P": 1.5, "I": 1.0, "D": 0.15}}[kind]
+    files = {a: schema.dump(law_doc(kind, gains, axis=a), tmp_path / f"{a}.json") for a in ("pitch", "roll")}
+    params = parse_parameters({"delta": {"scale": 1.0}, "delay_s": [0.0, 0.005], "gyro_noise_rad_s": [0.0, 0.003]}, af)
+    fb = FlightBuilder(af, load_scenario("default"), params, RATE)
+    V = np.array([[p.value(x) for p, x in zip(params, row, strict=True)] for row in [[0.7] * len(params)]])
+    seeds = np.array([11])
+    res = fly({a: schema.load(f) for a, f in files.items()}, fb.batch(V, seeds), RATE, record=[0])
+    for _dev, cols, data in assert_batch_flights_equal_sitl(fb, V, seeds, files, res.records, tmp_path, 1e-9):
+        assert np.max(np.abs(data[:, cols.index("u_pitch")])) > 0.01

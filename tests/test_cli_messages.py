@@ -104,7 +104,7 @@ def test_campaign_out_on_a_finished_campaign_is_refused_unless_forced(tmp_path, 
     (line,) = capsys.readouterr().err.splitlines()
     assert (
         line
-        == f"fcsitl campaign: error: --out {out}: a finished campaign is there; choose another folder, or --force to replace it"
+        == f"fcsitl campaign: error: --out {out}: a finished campaign is there (nothing left for --resume); choose another folder, or --force to replace it"
     )
     (out / "notes.txt").write_text("mine")  # --force removes the campaign's own entries, nothing else
     clear_campaign(out)

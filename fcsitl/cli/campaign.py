@@ -200,7 +200,10 @@ def _run(args, fail) -> int:
             out = Path(args.out)
             if (out / "campaign.json").exists() and not args.force:
                 if (out / "summary.json").exists():
-                    fail(f"--out {out}: a finished campaign is there; choose another folder, or --force to replace it")
+                    fail(
+                        f"--out {out}: a finished campaign is there (nothing left for --resume); choose another "
+                        "folder, or --force to replace it"
+                    )
                 fail(
                     f"--out {out}: a campaign is already there; finish it with --resume {out} or choose another folder"
                 )

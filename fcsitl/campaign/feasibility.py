@@ -244,8 +244,8 @@ def _bias_floors(reqs, ax, windows, params, vals: _Axis, n_total) -> list[Floor]
                 band_eff = band
                 unit = "s"
             infeasible = bmax > bound if metric == "final_error" else bmax >= band_eff
-            region = {}
-            frac = 0.0
+            region: dict = {}
+            frac: float | None = 0.0
             if infeasible and p is not None:
                 ivs = _bias_region(p.name, p.lo, p.hi, band_eff)
                 region = {p.name: ivs}
@@ -425,6 +425,7 @@ def _slew_floors(reqs, ax, windows, params, scn, af) -> list[Floor]:
     out = []
     for req in reqs:
         bound = _req_bound(req, ax)
+        assert bound is not None  # reqs were filtered on it above
         reason = (
             f"a command slewing at most {slew:g}/s within +-{lim:g}, {1e3 * delay:.2f} ms late, brings the rate "
             f"to 98 % of the {A:g} rad/s step no sooner than {best:.4g} s (fastest corner of the box)"
@@ -464,18 +465,14 @@ def crossover_limit(delay_total_s: float, servo_bw_rad_s: float) -> float:
 def _bandwidth_floors(reqs, ax, windows, params, scn, af) -> list[Floor]:
     w = windows[ax]
     need = []
-    if w.dist is not None:
-        need += [
-            (r, math.log(1.0 / RECOVERY_BAND) / _req_bound(r, ax), "recover to 10 %")
-            for r in reqs
-            if r.metric == "recovery_s" and _req_bound(r, ax)
-        ]
-    if w.step is not None:
-        need += [
-            (r, math.log(1.0 / SETTLE_BAND) / _req_bound(r, ax), "settle to 2 %")
-            for r in reqs
-            if r.metric == "settling_time_s" and _req_bound(r, ax)
-        ]
+    for r in reqs:
+        b = _req_bound(r, ax)
+        if not b:
+            continue
+        if w.dist is not None and r.metric == "recovery_s":
+            need.append((r, math.log(1.0 / RECOVERY_BAND) / b, "recover to 10 %"))
+        elif w.step is not None and r.metric == "settling_time_s":
+            need.append((r, math.log(1.0 / SETTLE_BAND) / b, "settle to 2 %"))
     if not need:
         return []
     C = _corners(params)

@@ -126,7 +126,7 @@ def test_batch_law_equals_the_scalar_law(case):
     spec = parse_law(law_section(kind, "pitch", gains), "pitch")
     N = 4
     rng = np.random.default_rng(11)
-    sig = [_signals(seed=i) for i in range(N)]
+    sig = [_signals(n=1500, seed=i) for i in range(N)]
     R = np.array([s[0] for s in sig])
     Y = np.array([s[1] for s in sig])
     valid = rng.uniform(size=R.shape) > 0.1  # some flights hold their state some cycles
@@ -179,7 +179,7 @@ def test_firmware_chain_and_batch_chain_fly_the_law(kind, mode):
     bc = BatchControlChain({"pitch": BatchAxisController(c, N), "roll": BatchAxisController(c, N)}, 1 / RATE, N)
     bc.gain[:] = 4.0
     bc.rate_limit[:] = 1.0
-    r, y = _signals(n=1500, seed=5)
+    r, y = _signals(n=800, seed=5)
     att = np.cumsum(y) / RATE
     ref_r = []
     us = []

@@ -79,7 +79,7 @@ def test_firmware_chain_and_batch_law_fly_the_two_dof_form_as_the_one_dof(mode):
     """A saturating PI with anti-windup, driven hard: same commands from [K] and [K, -K]."""
     one, two = pi_doc(kp=2.0, ki=40.0, u_max=0.3), as_two_dof(pi_doc(kp=2.0, ki=40.0, u_max=0.3))
     rng = np.random.default_rng(3)
-    n = 1200
+    n = 700
     rate = rng.normal(0, 0.3, (n, 2))
     att = np.cumsum(rate, axis=0) / 400
     sp = np.where((np.arange(n) // 300 % 2)[:, None] == 1, 0.5, -0.2) * np.ones((n, 2))

@@ -82,6 +82,7 @@ def test_design_cli_writes_a_pid_file(tmp_path, capsys):
     assert fcsitl_main(argv) == 0
     out = json.loads(capsys.readouterr().out)
     assert out["method"] == "pid" and out["step"]["overshoot_pct"] is not None
+    assert any("--plant flown" in w for w in out["warnings"])  # tuned on the design plant: said so
     assert schema.load(path).law.type == ARDUPILOT
 
 

@@ -264,7 +264,15 @@ def design_pid(ax, af, rate_hz: float, style: str | None, spec=None, progress=No
     design_inputs = {"method": "pid", "style": style, "axis": ax.name, "rate_hz": rate_hz}
     if spec is not None:
         design_inputs.update(plant="flown", flown=spec.as_dict())
-    disc = Discretized(Kc=Kc, Kd=Kd, dt=dt, method="law", prewarp_rad_s=None, realization="law linearization")
+    warns = []
+    if spec is None:
+        warns.append(
+            "tuned on the design plant (no servo, no delay): its margins allow gains the flown plant does not; "
+            "tune PID baselines with --plant flown (docs/design.md, 'PID baselines')"
+        )
+    disc = Discretized(
+        Kc=Kc, Kd=Kd, dt=dt, method="law", prewarp_rad_s=None, realization="law linearization", warnings=warns
+    )
     doc = build_document(
         airframe=af,
         axis=ax,

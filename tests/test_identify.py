@@ -339,6 +339,29 @@ def test_ulog_sweep_identified(tmp_path):
         readers.read(cut)
 
 
+def test_cli_guidelines_refuse_unless_forced(tmp_path, capsys):
+    """A fitted servo lag against the delay: the delay's Cramer-Rao bound is beyond 20 %, so
+    -o writes nothing (exit 2, one line) unless --force, and then the file says forced."""
+    from fcsitl.cli.main import main
+
+    log = tmp_path / "00000001.BIN"
+    _dataflash(log, closed_loop())
+    out = tmp_path / "id.toml"
+    code = main(["identify", str(log), "--servo", "fit", "-o", str(out), "-q"])
+    err = capsys.readouterr().err.strip()
+    assert code == 2 and not out.exists() and len(err.splitlines()) == 1
+    assert "outside the guidelines" in err and "delay_s: Cramer-Rao bound" in err
+    code = main(["identify", str(log), "--servo", "fit", "-o", str(out), "-q", "--force", "--json"])
+    rep = json.loads(capsys.readouterr().out)
+    assert code == 0 and rep["acceptable"] is False and rep["output"] == str(out)
+    text = out.read_text()
+    assert "forced = true" in text and load_airframe(out).axis("pitch").servo_bandwidth == pytest.approx(
+        rep["axes"]["pitch"]["servo_bandwidth_rad_s"]["value"], rel=1e-5
+    )
+    code = main(["identify", str(tmp_path / "missing.ulg"), "-q"])
+    assert code == 2 and "no such file" in capsys.readouterr().err
+
+
 # ------------------------------------------------------------------ flown
 @pytest.mark.slow
 def test_sitl_sweep_identified_end_to_end(tmp_path):

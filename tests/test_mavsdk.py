@@ -115,11 +115,17 @@ class Flight:
     def pause(self, who: str) -> None:
         pid = self.pids[who]
         self.stopped.add(pid)
-        os.kill(pid, signal.SIGSTOP)
+        try:
+            os.kill(pid, signal.SIGSTOP)
+        except ProcessLookupError:  # the run has stopped it meanwhile (after its disarm)
+            self.stopped.discard(pid)
 
     def resume(self, who: str) -> None:
         pid = self.pids[who]
-        os.kill(pid, signal.SIGCONT)
+        try:
+            os.kill(pid, signal.SIGCONT)
+        except ProcessLookupError:
+            pass
         self.stopped.discard(pid)
 
     def finish(self, timeout: float = 300.0):

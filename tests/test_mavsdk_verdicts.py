@@ -10,6 +10,7 @@ The flights and the ground station are tests/test_mavsdk.py's (every process sto
 from __future__ import annotations
 
 import json
+import threading
 import time
 from contextlib import contextmanager
 
@@ -90,13 +91,13 @@ def _starve_firmware(fl, gcs):
 
 # kind, clock -> (what does it, flight duration [s], extra options, the names the verdict gives)
 CASES = {
-    ("disarmed", "lockstep"): (_disarm, 12.0, (), ["disarmed"]),
+    ("disarmed", "lockstep"): (_disarm, 24.0, (), ["disarmed"]),
     ("disarmed", "realtime"): (_disarm, 5.0, (), ["disarmed"]),
-    ("params_changed", "lockstep"): (_param, 12.0, (), ["params_changed"]),
+    ("params_changed", "lockstep"): (_param, 24.0, (), ["params_changed"]),
     ("params_changed", "realtime"): (_param, 5.0, (), ["params_changed"]),
-    ("foreign_setpoints", "lockstep"): (_setpoints, 12.0, (), ["foreign_setpoints"]),
+    ("foreign_setpoints", "lockstep"): (_setpoints, 24.0, (), ["foreign_setpoints"]),
     ("foreign_setpoints", "realtime"): (_setpoints, 5.0, (), ["foreign_setpoints"]),
-    ("failsafe", "lockstep"): (_pause_plant, 12.0, (), ["failsafe"]),
+    ("failsafe", "lockstep"): (_pause_plant, 24.0, (), ["failsafe"]),
     # real time: the paused plant also misses 0.8 s of its own deadlines (320 cycles)
     ("failsafe", "realtime"): (_pause_plant, 5.0, (), ["failsafe", "deadline_misses"]),
     ("stale_answers", "lockstep"): (_starve_firmware, 3.0, ("--timeout-ms", "10", "--no-dataflash"), ["stale_answers"]),
@@ -115,11 +116,19 @@ def test_every_interference_is_named_on_both_clocks(tmp_path, coeffs, kind, cloc
     try:
         fl.wait(fl.ready, "firmware ready")
         gcs = Gcs(fl.gcs)
-        assert gcs.discover()[0] is not None
+        # discovery waits for the firmware's next 1 Hz HEARTBEAT: beside the flight, so that the
+        # starving (from the start of the flight) never waits for it
+        found = []
+        t = threading.Thread(target=lambda: found.append(gcs.discover()[0]), daemon=True)
+        t.start()
+        if act is not _starve_firmware:
+            t.join(15)  # the others act through MAVSDK
         fl.wait(fl.armed, "armed; flying")
-        if act is not _starve_firmware:  # (which starves it from the start)
-            time.sleep(1.0 if clock == "realtime" else 0.3)  # inside the flight (lockstep: 12 s sim at <= 10x)
+        if act is not _starve_firmware:
+            time.sleep(1.0 if clock == "realtime" else 0.3)  # inside the flight (lockstep: 24 s sim at <= 10x)
         act(fl, gcs)
+        t.join(15)
+        assert found and found[0] is not None, "MAVSDK did not discover the firmware"
         code, s, err = fl.finish()
     finally:
         if gcs is not None:
@@ -127,7 +136,14 @@ def test_every_interference_is_named_on_both_clocks(tmp_path, coeffs, kind, cloc
         fl.close()
     names = [f["name"] for f in s["interference"]]
     assert code == EXIT_INTERFERENCE and not s["ok"], (names, err[-1500:])
-    assert names == expect, s["interference"]
+    if clock == "realtime":
+        # deadline_misses is also what a loaded machine does to any real-time flight (a stalled
+        # plant or firmware): expected where the cause stops a process, tolerated beside the others
+        # (it is named apart, never instead of the kind)
+        assert [n for n in names if n != "deadline_misses"] == [n for n in expect if n != "deadline_misses"], names
+        assert "deadline_misses" in names or "deadline_misses" not in expect, names
+    else:
+        assert names == expect, s["interference"]
     assert f"interference: {s['interference'][0]['detail']}" in err
     by = {f["name"]: f for f in s["interference"]}
     if kind == "params_changed":

@@ -181,7 +181,11 @@ def scenario_windows(scn) -> dict[str, AxisWindows]:
             e = dists[0]
             dist = (e.time_s, e.amplitude, _window_end(scn, ax, e.time_s))
         last = max([e.time_s for e in scn.events if e.axis == ax] + [scn.sweeps_end_s])  # a sweep: tail after it
-        scale = max((abs(e.amplitude) for e in scn.events if e.axis == ax), default=0.0)
+        scale = max(
+            [abs(e.amplitude) for e in scn.events if e.axis == ax]
+            + [sw.magnitude for sw in scn.sweeps if sw.injection == "rate"]
+            + [0.0]
+        )  # a rate sweep excites the vehicle like a step: the tail noise floor scales with it
         out[ax] = AxisWindows(step, dist, last, scale, float(scn.duration_s))
     return out
 

@@ -33,6 +33,7 @@ COMMANDS = (
     "identify",
     "sitl",
     "campaign",
+    "tune",
     "plant",
     "export",
     "keygen",

@@ -78,11 +78,7 @@ class Tuner:
         self.problem = pid_problem(af, self.tune)
         self.floors = assess(params, reqs, scn, af)
         self.max_outer = int(max_outer or self.tune.max_outer)
-        if (
-            self.state is not None
-            and self.state["status"] == "max_outer"
-            and self.max_outer > len(self.state["iterations"])
-        ):
+        if self.state and self.state["status"] == "max_outer" and self.max_outer > len(self.state["iterations"]):
             self.state["status"] = "running"  # resumed with a larger --max-outer: continue
         if not self.state:
             ms, note = initial_model_set(params, self.tune.max_vertices, self.cspec.seed)

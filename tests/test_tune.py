@@ -128,6 +128,10 @@ def test_tuning_improves_its_objective_and_resumes(tmp_path, capsys):
     assert summary["flights"] == 8  # 6 sampled + 2 vertices
     assert (out / "convergence.png").stat().st_size > 0
     assert summary["outer_iterations"] == 1 and len(summary["files"]) == 2
+    # the start pair flown on the same flights: the comparison
+    base = summary["baseline"]
+    assert base["flights"] == summary["flights"] and set(base["requirements"]) == set(summary["final_requirements"])
+    assert coeffs.load(base["files"]["pitch"]).law.gains["I"] == pytest.approx(summary["start_gains"]["pitch"]["I"])
     # --resume with a larger --max-outer continues from tune.json: the first iteration is kept as it was
     if summary["status"] == "converged":
         pytest.skip("converged in one iteration: nothing to resume")

@@ -234,17 +234,19 @@ class Tuner:
             "seconds": time.perf_counter() - t0,
         }
 
-    def campaign(self, k: int, x: np.ndarray) -> dict:
+    def campaign(self, k: int, x: np.ndarray, *, name: str = "tuned", d: Path | None = None) -> dict:
+        """Fly outer iteration ``k``'s campaign (its flights: sampling seed = campaign seed + k) of
+        the pair at ``x`` into ``d/campaign`` (default ``iterations/<k+1>``)."""
         from ..campaign.engine import Campaign
 
-        d = self.out / "iterations" / f"{k + 1:02d}"
+        d = d or self.out / "iterations" / f"{k + 1:02d}"
         files = self.write_pair(d, x)
         cdir = d / "campaign"
         if cdir.exists():
             shutil.rmtree(cdir)  # an iteration interrupted part-way: its campaign is flown again
         spec = dataclasses.replace(
             self.cspec,
-            controllers={"tuned": [str(files["pitch"].resolve()), str(files["roll"].resolve())]},
+            controllers={name: [str(files["pitch"].resolve()), str(files["roll"].resolve())]},
             flights=self.tune.flights,
             seed=int(self.cspec.seed) + k,
             search={**self.cspec.search, "enabled": self.tune.search and self.cspec.search["enabled"]},
@@ -253,12 +255,12 @@ class Tuner:
             figures={"enabled": False},
         )
         t0 = time.perf_counter()
-        self.say(f"outer {k + 1}: campaign of {spec.flights} flights (+ vertices) -> {cdir}")
+        self.say(f"{name} pair, outer {k + 1}'s flights: campaign of {spec.flights} flights (+ vertices) -> {cdir}")
         camp = Campaign(spec, cdir, progress=self.progress, log=self.log)
         summary = camp.run()
         self.timing["campaign_s"] += time.perf_counter() - t0
         self.timing["flying_s"] += summary["timing"].get("sampling_s", 0.0)
-        c = summary["controllers"]["tuned"]
+        c = summary["controllers"][name]
         short = {
             "out": str(cdir),
             "files": {a: str(files[a]) for a in AXES},
@@ -267,9 +269,18 @@ class Tuner:
             "pass_fraction": c["pass_fraction"],
             "pass_ci95": c["pass_ci95"],
             "feasible": c.get("feasible"),
+            "requirements": {
+                r: {
+                    "pass_fraction": st["pass_fraction"],
+                    "worst_sampled": st["worst_sampled"]["value"],
+                    "worst_searched": (st.get("worst_searched") or {}).get("value"),
+                    "unit": next((q.unit for q in self.reqs if q.name == r), ""),
+                }
+                for r, st in c["requirements"].items()
+            },
         }
         self.say(
-            f"outer {k + 1}: campaign: {c['passed']}/{c['flights']} pass every requirement "
+            f"{name} pair, outer {k + 1}'s flights: campaign: {c['passed']}/{c['flights']} pass every requirement "
             f"(95 % CI {c['pass_ci95'][0]:.4f}-{c['pass_ci95'][1]:.4f})"
             + (f"; feasible part {c['feasible']['passed']}/{c['feasible']['flights']}" if c.get("feasible") else "")
         )
@@ -331,6 +342,11 @@ class Tuner:
         files = self.write_pair(self.out, bx)
         start_final = self.evaluate(self.problem.start())
         tuned_final = self.evaluate(bx)
+        base = self.state.get("baseline")
+        if base is None and self.tune.baseline:  # the start pair on the final campaign's flights
+            k = len(self.state["iterations"]) - 1
+            base = self.campaign(k, self.problem.start(), name="start", d=self.out / "baseline")["summary"]
+            self.state["baseline"] = base
         self.state["final_model_set"] = {"flights": self.ms.n, "start": start_final, "tuned": tuned_final}
         self.save()
         fig = None
@@ -368,6 +384,8 @@ class Tuner:
             "pass_ci95": camp["pass_ci95"],
             "feasible": camp["feasible"],
             "verdict": _verdict(camp),
+            "final_requirements": camp["requirements"],
+            "baseline": base,
             "tune_json": str(self.out / "tune.json"),
             "figures": [fig] if fig else [],
             "timing": {**self.timing, "flying_or_synthesis_fraction": busy / total if total else None},

@@ -60,7 +60,27 @@ def summary_text(summary: dict) -> str:
             f"  feasible part: {f['passed']}/{f['flights']} (95 % CI {f['pass_ci95'][0]:.4f}-{f['pass_ci95'][1]:.4f})"
         )
     lines += [f"  {summary['verdict']}", f"  files: {summary['files']['pitch']}, {summary['files']['roll']}"]
+    base = summary.get("baseline")
+    if base:
+        lines.append(comparison_table(base, summary["final_requirements"]))
     return "\n".join(lines)
 
 
-__all__ = ["convergence_figure", "summary_text"]
+def _v(x) -> str:
+    return "not finite" if x is None else f"{x:.4g}"
+
+
+def comparison_table(start: dict, tuned: dict) -> str:
+    """Start pair vs tuned pair on the same flights: each requirement's pass fraction and worst value."""
+    rows = ["  requirement          start: pass  worst (searched)        tuned: pass  worst (searched)"]
+    for r, t in tuned.items():
+        b = start["requirements"].get(r, {})
+        rows.append(
+            f"  {r:18s} {b.get('pass_fraction', float('nan')):11.4f}  {_v(b.get('worst_sampled')):>9s} "
+            f"({_v(b.get('worst_searched'))}) {t['pass_fraction']:13.4f}  {_v(t['worst_sampled']):>9s} "
+            f"({_v(t['worst_searched'])}) {t['unit']}"
+        )
+    return "\n".join(rows)
+
+
+__all__ = ["comparison_table", "convergence_figure", "summary_text"]

@@ -13,6 +13,7 @@ TOML (docs/tune.md)::
     added_per_iteration = 4   # worst failing feasible flights added to the model set per campaign
     actuator_weight = 0.05    # weight of the summary term (mean peak actuator command)
     search = true             # the outer campaigns' worst-case search
+    baseline = true           # fly the start pair on the final campaign's flights too (the comparison)
     [tune.pid]                # gain = [lo, hi]: tuned on each axis, within [lo, hi]
     K = [1.0, 10.0]
 
@@ -75,6 +76,7 @@ class TuneSpec:
     added_per_iteration: int = 4
     actuator_weight: float = 0.05
     search: bool = True
+    baseline: bool = True
     tunables: dict[str, tuple[float, float]] = field(default_factory=dict)
 
     def as_dict(self) -> dict:
@@ -96,7 +98,7 @@ def parse_tune(tbl: dict | None, method: str | None = None, style: str | None = 
     tbl = {} if tbl is None else tbl
     if not isinstance(tbl, dict):
         raise TuneError("'tune' must be a table")
-    allowed = {"method", "style", "plant", "actuator_weight", "search", "pid", *SCALARS, *NO_TUNABLES}
+    allowed = {"method", "style", "plant", "actuator_weight", "search", "baseline", "pid", *SCALARS, *NO_TUNABLES}
     for k in tbl:
         if k not in allowed:
             raise TuneError(f"unknown key 'tune.{k}' (allowed: {', '.join(sorted(allowed))})")
@@ -126,6 +128,10 @@ def parse_tune(tbl: dict | None, method: str | None = None, style: str | None = 
     if not isinstance(s, bool):
         raise TuneError(f"'tune.search' must be true or false, got {s!r}")
     out.search = s
+    b = tbl.get("baseline", True)
+    if not isinstance(b, bool):
+        raise TuneError(f"'tune.baseline' must be true or false, got {b!r}")
+    out.baseline = b
     out.tunables = _pid_tunables(tbl.get("pid"), st)
     return out
 

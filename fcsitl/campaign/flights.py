@@ -107,6 +107,23 @@ class BatchInputs:
         return int(self.seeds.shape[0])
 
 
+def _drop_design_range(raw: dict, path: tuple) -> None:
+    """Drop the design range of the key at ``path`` (``servo_bandwidth_range_rad_s`` beside
+    ``servo_bandwidth_rad_s``, ``transport_delay_range_s`` beside ``transport_delay_s``): the
+    range is the design's statement of the value's uncertainty (µ on the flown plant), which the
+    airframe checks contains the nominal value; a flight flies one value, anywhere in the
+    campaign's own box, and its plant reads no range."""
+    node = raw
+    for k in path[:-1]:
+        node = node.get(k, {}) if isinstance(node, dict) else {}
+    if not isinstance(node, dict):
+        return
+    key = path[-1]
+    for other in list(node):
+        if other != key and "_range" in other and other.replace("_range", "", 1) == key:
+            del node[other]
+
+
 def _set(d: dict, path: tuple, value: float) -> None:
     for p in path[:-1]:
         d = d[p]
@@ -177,6 +194,7 @@ class FlightBuilder:
                     probe = int(round(probe))
                 raw = copy.deepcopy(airframe.raw)
                 _set(raw, t.path, probe)
+                _drop_design_range(raw, t.path)
                 try:
                     probed = parse_airframe(raw, "probe")
                     changed = {k: v for k, v in _float_leaves(probed).items() if base[k] != v}
@@ -284,12 +302,14 @@ class FlightBuilder:
         return scenario_to_dict(self.scenario(v))
 
     def airframe_raw(self, v: dict[str, float]) -> dict:
-        """The flight's airframe as TOML data (the base file with the flight's values)."""
+        """The flight's airframe as TOML data (the base file with the flight's values; a value the
+        flight sets loses its design range, :func:`_drop_design_range`)."""
         raw = copy.deepcopy(self.af.raw)
         for p in self.params:
             for t in p.targets:
                 if t.kind == "airframe":
                     _set(raw, t.path, int(v[p.name]) if p.integer else float(v[p.name]))
+                    _drop_design_range(raw, t.path)
         return raw
 
     def airframe(self, v: dict[str, float]) -> Airframe:

@@ -143,3 +143,49 @@ def test_tuning_improves_its_objective_and_resumes(tmp_path, capsys):
     # a second run into the same folder is refused (nothing overwritten)
     assert main(["tune", str(p), "--out", str(out)]) == 2
     assert "--resume" in capsys.readouterr().err
+
+
+def test_space_maps_the_unit_box_onto_the_bounds_log_or_linear():
+    from fcsitl.tune.space import Space
+
+    sp = Space(("pitch.K", "pitch.FF"), np.array([1.0, 0.0]), np.array([100.0, 0.5]), np.array([True, False]))
+    assert np.allclose(sp.values([0.5, 0.5]), [10.0, 0.25])  # log: the geometric mean; linear: the middle
+    assert np.allclose(sp.values([0.0, 1.0]), [1.0, 0.5])
+    x = np.array([3.7, 0.12])
+    assert np.allclose(sp.values(sp.unit(x)), x)
+    assert np.allclose(sp.unit([1000.0, -1.0]), [1.0, 0.0])  # clipped into the box
+
+
+def test_resume_of_a_folder_without_a_run_is_refused(tmp_path):
+    from fcsitl.tune.loop import Tuner
+
+    with pytest.raises(TuneError, match="no tuning run there"):
+        Tuner(None, None, tmp_path, resume=True)
+    (tmp_path / "tune.json").write_text("{not json")
+    with pytest.raises(TuneError, match="not a tuning run"):
+        Tuner(None, None, tmp_path, resume=True)
+
+
+def test_comparison_table_names_every_requirement_and_never_settled_values():
+    from fcsitl.tune.report import comparison_table
+
+    start = {"requirements": {"settling_time_s": {"pass_fraction": 0.0, "worst_sampled": None, "worst_searched": None}}}
+    tuned = {"settling_time_s": {"pass_fraction": 0.5, "worst_sampled": 1.25, "worst_searched": 1.5, "unit": "s"}}
+    text = comparison_table(start, tuned)
+    assert "settling_time_s" in text and "not finite" in text and "1.25 (1.5) s" in text
+
+
+@pytest.mark.slow
+@pytest.mark.parametrize("style", ["px4", "ardupilot"])
+def test_the_start_point_is_the_design_rules_pair(style):
+    """The start of a PID space is the rule's gains (fcsitl design --method pid --plant flown)."""
+    from fcsitl.airframe import load_airframe
+    from fcsitl.design.pipeline import design
+    from fcsitl.tune.space import pid_problem
+
+    af = load_airframe("joker3")
+    pb = pid_problem(af, parse_tune({"style": style, "pid": {"I": [0.0, 10.0]}}))
+    docs = pb.documents(pb.start())
+    for a in ("pitch", "roll"):
+        ref = design("pid", a, airframe=af, plant="flown", style=style)
+        assert docs[a]["law"] == ref.doc["law"]

@@ -15,7 +15,6 @@ in ``tune.json`` after each evaluation batch and each iteration; ``resume`` cont
 from __future__ import annotations
 
 import dataclasses
-import json
 import os
 import shutil
 import sys
@@ -51,8 +50,16 @@ class Tuner:
             p = self.out / "tune.json"
             if not p.exists():
                 raise TuneError(f"--resume {self.out}: no tuning run there (no tune.json)")
+            from .. import inputs
+
             try:
-                self.state = json.loads(p.read_text())
+                doc = inputs.read_json(p, what="tuning state", error=TuneError)  # the input rules: size, UTF-8, ...
+            except TuneError as e:
+                raise TuneError(f"--resume {self.out}: tune.json is not a tuning run ({e})") from None
+            try:
+                if not isinstance(doc, dict) or doc.get("schema") != SCHEMA:
+                    raise ValueError(f"schema {doc.get('schema') if isinstance(doc, dict) else None!r}")
+                self.state = doc
                 campaign = CampaignSpec.from_dict(self.state["campaign"])
                 tune = TuneSpec.from_dict(self.state["tune"])
             except (ValueError, KeyError, TypeError) as e:

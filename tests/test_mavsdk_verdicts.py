@@ -79,14 +79,17 @@ def _pause_plant(fl, gcs):
 
 
 def _starve_firmware(fl, gcs):
-    """The firmware stopped 190 ms of every 200 ms from the start of the flight until the run
-    disarms: late answers (well inside the firmware's 0.5 s and the plant's 1.1 s link time-outs)."""
+    """The firmware stopped 150 ms of every 200 ms from the start of the flight until the run
+    disarms: late answers (well inside the firmware's 0.5 s and the plant's 1.1 s link time-outs).
+    The 50 ms it runs let it work off the plant's re-sent samples on a loaded machine too (with
+    10 ms in every 200 ms a loaded machine's firmware fell further behind with every pause, until
+    the lockstep plant saw 50 cycles in a row unanswered and ended the flight: exit 1, not 4)."""
     with _on_time():
         while not fl.disarmed.is_set() and fl.p.poll() is None:
             fl.pause("firmware")
-            time.sleep(0.19)
+            time.sleep(0.15)
             fl.resume("firmware")
-            time.sleep(0.01)
+            time.sleep(0.05)
 
 
 # kind, clock -> (what does it, flight duration [s], extra options, the names the verdict gives)

@@ -27,7 +27,8 @@ attitude angle in attitude mode; ``r`` the setpoint; times from the start of the
     ``max |rate|`` and ``max |attitude|`` over the flight (divergence).
 ``growth_rate_1_s``
     ``ln(max_W2 |y - r| / max_W1 |y - r|) / T`` over the last two windows ``W1, W2`` of length
-    ``T = min(1 s, (end - last event) / 2)``: negative while the response decays, positive when
+    ``T = min(1 s, (end - the end of the last event) / 2)`` (a gust or turbulence ends after its
+    ``duration_s``, a doublet after its two half-widths): negative while the response decays, positive when
     it grows (an unstable loop); 0 when both are zero.
 ``tail_amplitude``
     Half the peak-to-peak of ``y - r`` over ``W2`` (an oscillation's amplitude; a constant
@@ -166,6 +167,12 @@ def _window_end(scn, axis: str, t0: float) -> float:
     return min(later) if later else scn.duration_s
 
 
+def _event_end(e) -> float:
+    """When an event's excitation ends [s]: a step's at once, a doublet's after its two half-widths,
+    a gust's or turbulence's after its ``duration_s``."""
+    return e.time_s + max(e.duration_s, 2.0 * e.width_s)
+
+
 def scenario_windows(scn) -> dict[str, AxisWindows]:
     """The measuring windows of every axis of a :class:`~fcsitl.scenario.Scenario`."""
     out = {}
@@ -180,7 +187,9 @@ def scenario_windows(scn) -> dict[str, AxisWindows]:
         if dists and dists[0].amplitude != 0:
             e = dists[0]
             dist = (e.time_s, e.amplitude, _window_end(scn, ax, e.time_s))
-        last = max([e.time_s for e in scn.events if e.axis == ax] + [scn.sweeps_end_s])  # a sweep: tail after it
+        # the tail starts when the last excitation ends: a gust or turbulence lasts its duration_s,
+        # a doublet its two half-widths, a sweep until its fade-out
+        last = max([_event_end(e) for e in scn.events if e.axis == ax] + [scn.sweeps_end_s])
         scale = max(
             [abs(e.amplitude) for e in scn.events if e.axis == ax]
             + [sw.magnitude for sw in scn.sweeps if sw.injection == "rate"]

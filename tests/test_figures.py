@@ -365,3 +365,20 @@ def test_flown_plant_figures_in_the_style(drawn, tmp_path):
     flown_plots.plot_predicted_vs_flown(af, "hinf pitch: predicted vs flown", tmp_path / "p.png")
     _assert_clean(drawn)
     assert "deflection limits [-1, 1]" in drawn[1]["legend"]
+
+
+def test_tune_convergence_figure_in_the_style(drawn, tmp_path):
+    """fcsitl tune's convergence figure: title, unit-labelled axes, a legend entry per curve (one
+    outer iteration of three evaluations, its campaign's pass fraction on the right axis)."""
+    from fcsitl.tune.report import convergence_figure
+
+    state = {
+        "evaluations": [{"objective": v} for v in (9.0, 4.0, 5.5)],
+        "iterations": [{"evaluations": 3, "campaign": {"pass_fraction": 0.25}}],
+    }
+    convergence_figure(state, tmp_path / "convergence.png")
+    _assert_clean(drawn)
+    (f,) = drawn
+    assert any("convergence" in t for t in f["titles"])
+    assert {"evaluation", "best on its model set"} <= set(f["legend"])
+    assert (tmp_path / "convergence.png").stat().st_size > 1000

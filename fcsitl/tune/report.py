@@ -29,8 +29,8 @@ def convergence_figure(state: dict, path: Path) -> Path:
         ends = np.cumsum([it["evaluations"] for it in state["iterations"]])
         for k, e in enumerate(ends):
             fg.marker_line(ax, float(e) + 0.5, f"campaign {k + 1}", "tab:gray")
-        ax.set_xlabel("objective evaluation")
-        ax.set_ylabel("objective (soft + 100 hard + w peak actuator)")
+        ax.set_xlabel("objective evaluation [count]")
+        ax.set_ylabel("objective [-] (soft + 100 hard + w peak actuator)")
         if state["iterations"]:
             ax2 = ax.twinx()
             pf = [it["campaign"]["pass_fraction"] for it in state["iterations"]]

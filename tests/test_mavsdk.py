@@ -51,12 +51,21 @@ time_s = 0.5
 axis = "both"
 kind = "step"
 amplitude = 0.2
-[[events]]
+{back}"""
+#: the short flights' second step: back to zero at 2.5 s
+BACK = """[[events]]
 time_s = 2.5
 axis = "both"
 kind = "step"
 amplitude = -0.2
 """
+#: a long (lockstep) flight's rate square wave: +-0.2 rad/s held for 18 s of simulation, the
+#: attitude within +-0.6 rad (+0.2 on 0.5-3.5 s, -0.2 on 3.5-9.5 s, +0.2 on 9.5-15.5 s, -0.2 on
+#: 15.5-18.5 s, then 0)
+SQUARE = "".join(
+    f"[[events]]\ntime_s = {t}\naxis = \"both\"\nkind = \"step\"\namplitude = {a}\n"
+    for t, a in ((3.5, -0.4), (9.5, 0.4), (15.5, -0.4), (18.5, 0.2))
+)
 
 
 @pytest.fixture(scope="module")
@@ -69,7 +78,10 @@ def coeffs(tmp_path_factory):
 
 def _scenario(tmp_path: Path, dur: float) -> Path:
     p = tmp_path / f"steps_{dur:g}.toml"
-    p.write_text(STEPS.format(dur=dur))
+    # a long flight holds the rate for 18 s: in lockstep at up to 10x a 2 s step is 0.2 s of wall
+    # time, in which a loaded machine's firmware may send no telemetry at all (it paces its streams
+    # on the wall clock and the lockstep path comes first), so MAVSDK would never see the step
+    p.write_text(STEPS.format(dur=dur, back=SQUARE if dur >= 20.0 else BACK))
     return p
 
 

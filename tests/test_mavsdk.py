@@ -63,7 +63,7 @@ amplitude = -0.2
 #: attitude within +-0.6 rad (+0.2 on 0.5-3.5 s, -0.2 on 3.5-9.5 s, +0.2 on 9.5-15.5 s, -0.2 on
 #: 15.5-18.5 s, then 0)
 SQUARE = "".join(
-    f"[[events]]\ntime_s = {t}\naxis = \"both\"\nkind = \"step\"\namplitude = {a}\n"
+    f'[[events]]\ntime_s = {t}\naxis = "both"\nkind = "step"\namplitude = {a}\n'
     for t, a in ((3.5, -0.4), (9.5, 0.4), (15.5, -0.4), (18.5, 0.2))
 )
 

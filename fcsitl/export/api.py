@@ -173,32 +173,7 @@ def export_one(
         raise ExportError(f"{src}: {e}") from None
     acc = assess(coeffs, seq, precision, ss=None if sos is not None else ss, sos=sos, tol_u=tol_u)
     enforce(acc, src)
-    doc = coeffs.doc
-    out = doc["outputs"][0]
-    act = doc.get("actuator", {})
-    rate = act.get("rate_limit_per_s")
-    unit = CUnit(
-        name=name,
-        precision=precision,
-        source=src,
-        sha256=coeffs.sha256,
-        schema_version=int(doc.get("schema_version")),
-        fcsitl_version=__version__,
-        method=str(doc["method"]),
-        axis=str(doc["axis"]),
-        airframe=str(doc.get("airframe", "")),
-        sample_rate_hz=coeffs.sample_rate_hz,
-        dt=coeffs.dt,
-        u_min=coeffs.u_min,
-        u_max=coeffs.u_max,
-        rate_limit_per_s=float(rate) if isinstance(rate, (int, float)) else None,
-        inputs=[(i["name"], i.get("unit", "")) for i in doc["inputs"]],
-        output=(str(out.get("name", "u")), str(out.get("unit", ""))),
-        ss=ss,
-        sos=sos,
-        accuracy=acc,
-        sequence=seq,
-    )
+    unit = _unit(coeffs, name, precision, ss, sos, acc, seq)
     try:
         files = {
             f"{name}.h": render_header(unit),
@@ -210,7 +185,9 @@ def export_one(
     return ExportedController(name, src, coeffs, realization, ss, sos, precision, acc, seq, files)
 
 
-def _unit(coeffs, name: str, precision: str, ss, sos, acc: Accuracy, seq: TestSequence, runtime: str) -> CUnit:
+def _unit(coeffs, name: str, precision: str, ss, sos, acc: Accuracy, seq: TestSequence, runtime: str = "") -> CUnit:
+    """The C unit's data from a coefficient file (``runtime``: the law the code mirrors; empty:
+    the state-space controller's, :class:`~.cgen.CUnit`'s default)."""
     doc = coeffs.doc
     out = doc["outputs"][0]
     rate = doc.get("actuator", {}).get("rate_limit_per_s")
@@ -235,7 +212,7 @@ def _unit(coeffs, name: str, precision: str, ss, sos, acc: Accuracy, seq: TestSe
         sos=sos,
         accuracy=acc,
         sequence=seq,
-        runtime=runtime,
+        **({"runtime": runtime} if runtime else {}),
     )
 
 

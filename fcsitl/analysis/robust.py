@@ -197,6 +197,30 @@ def strip_curves(res: dict) -> dict:
     return {k: v for k, v in res.items() if k != "curves"}
 
 
+def _mu_panel(a, w, upper, lower, peak: dict, prefix: str, extra: list, bound: str, title: str) -> None:
+    """One µ panel: the upper bound drawn through its refined peak, the lower bound, ``extra``
+    curves ``(values, style, label)``, the peak marked, the µ = 1 bound (``bound``: what it bounds)."""
+    from .. import figures as fs
+
+    a.semilogx(*_through_peak(w, upper, peak["peak_frequency_rad_s"], peak["upper"]), "b-", label=f"{prefix}µ upper")
+    a.semilogx(w, np.where(lower > 0, lower, np.nan), "r--", label=f"{prefix}µ lower")
+    for values, style, label in extra:
+        a.semilogx(w, values, style, label=label)
+    a.plot(
+        [peak["peak_frequency_rad_s"]],
+        [peak["upper"]],
+        "ko",
+        ms=4,
+        label=f"{prefix}peak {peak['upper']:.4f} at {peak['peak_frequency_rad_s']:.3f} rad/s",
+    )
+    fs.hline(a, 1.0, "bound", f"µ = 1 ({bound} bound)")
+    a.set_title(title)
+    a.set_xlabel("frequency [rad/s]")
+    a.set_ylabel("µ [-]")
+    a.grid(True, which="both", alpha=0.3)
+    fs.legend(a)
+
+
 def _through_peak(w, curve, peak_w: float, peak: float):
     """The sampled curve with the refined peak inserted at its frequency, so the drawn curve
     reaches the marked peak (the peak search refines between the grid points)."""
@@ -221,39 +245,18 @@ def plot_mu(res: dict, path, title: str | None = None) -> Path:
     rs, rp = res["rs"], res["rp"]
     with fs.style():
         fig, axs = plt.subplots(1, 2, figsize=(11.5, 4.4))
-        a = axs[0]
-        a.semilogx(*_through_peak(w, c["rs_upper"], rs["peak_frequency_rad_s"], rs["upper"]), "b-", label="µ upper")
-        a.semilogx(w, np.where(c["rs_lower"] > 0, c["rs_lower"], np.nan), "r--", label="µ lower")
-        a.plot(
-            [rs["peak_frequency_rad_s"]],
-            [rs["upper"]],
-            "ko",
-            ms=4,
-            label=f"peak {rs['upper']:.4f} at {rs['peak_frequency_rad_s']:.3f} rad/s",
+        _mu_panel(axs[0], w, c["rs_upper"], c["rs_lower"], rs, "", [], "robust stability", "Robust stability")
+        _mu_panel(
+            axs[1],
+            w,
+            c["rp_upper"],
+            c["rp_lower"],
+            rp,
+            "RP ",
+            [(c["np"], "g-.", "NP (σ̄ of M22)")],
+            "robust performance",
+            "Nominal and robust performance",
         )
-        fs.hline(a, 1.0, "bound", "µ = 1 (robust stability bound)")
-        a.set_title("Robust stability")
-        a.set_xlabel("frequency [rad/s]")
-        a.set_ylabel("µ [-]")
-        a.grid(True, which="both", alpha=0.3)
-        fs.legend(a)
-        a = axs[1]
-        a.semilogx(*_through_peak(w, c["rp_upper"], rp["peak_frequency_rad_s"], rp["upper"]), "b-", label="RP µ upper")
-        a.semilogx(w, np.where(c["rp_lower"] > 0, c["rp_lower"], np.nan), "r--", label="RP µ lower")
-        a.semilogx(w, c["np"], "g-.", label="NP (σ̄ of M22)")
-        a.plot(
-            [rp["peak_frequency_rad_s"]],
-            [rp["upper"]],
-            "ko",
-            ms=4,
-            label=f"RP peak {rp['upper']:.4f} at {rp['peak_frequency_rad_s']:.3f} rad/s",
-        )
-        fs.hline(a, 1.0, "bound", "µ = 1 (robust performance bound)")
-        a.set_title("Nominal and robust performance")
-        a.set_xlabel("frequency [rad/s]")
-        a.set_ylabel("µ [-]")
-        a.grid(True, which="both", alpha=0.3)
-        fs.legend(a)
         if title:
             fs.suptitle(fig, title)
         path = Path(path)

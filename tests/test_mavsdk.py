@@ -291,7 +291,7 @@ def test_mavsdk_ground_station_on_a_sitl_flight(tmp_path, coeffs, realtime):
     # armed while flying (the run arms it as soon as its own link is up, often before MAVSDK has
     # subscribed; its disarm at the end is seen as the status text: the firmware stops before its
     # next 1 Hz heartbeat)
-    assert True in rec.armed
+    assert any(rec.armed)  # some heartbeat MAVSDK received said armed
     assert (int(StatusTextType.INFO), "Disarmed") in rec.texts  # MAV_SEVERITY_INFO, in MAVSDK's enum
     assert set(rec.modes) == {int(FlightMode.UNKNOWN)}  # our custom_mode is no PX4 mode (docs/mavlink.md)
     assert any(h.is_gyrometer_calibration_ok and h.is_armable for h in rec.health)  # healthy link, a controller
